@@ -1,0 +1,12 @@
+datasets_sources = files(
+  'volume.cpp',
+  'phantom.cpp',
+  'volume_io.cpp',
+  'transfer_function.cpp',
+)
+datasets_lib = static_library('vplane_datasets', datasets_sources,
+  include_directories : top_inc,
+  dependencies : [glm_dep, openvdb_dep, json_dep, tbb_dep])
+datasets_dep = declare_dependency(link_with : datasets_lib,
+  include_directories : top_inc,
+  dependencies : [glm_dep, openvdb_dep, json_dep, tbb_dep])

@@ -1,0 +1,302 @@
+// Transfer functions: strict JSON parsing (every problem is an InputError
+// naming the file), serialisation that reads back exactly, and the fast
+// per-sample queries the renderers use.
+#include "datasets/transfer_function.h"
+
+#include <algorithm>
+#include <array>
+#include <charconv>
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <optional>
+#include <sstream>
+#include <system_error>
+
+#include <nlohmann/json.hpp>
+
+#include "datasets/atomic_file.h"
+#include "datasets/error.h"
+#include "datasets/materials.h"
+
+namespace vplane::datasets {
+
+namespace {
+
+using nlohmann::json;
+
+// Floats are printed in their shortest decimal form ("0.03", not
+// "0.029999999329447746"), which parses back to the same float.
+std::string fmt(float f) {
+  std::array<char, 32> buf{};
+  auto [end, ec] = std::to_chars(buf.data(), buf.data() + buf.size(), f);
+  return ec == std::errc() ? std::string(buf.data(), end) : json(static_cast<double>(f)).dump();
+}
+
+std::string range_text(const MaterialClass& c) {
+  return "[" + fmt(c.lo) + ", " + fmt(c.hi) + ")";
+}
+
+std::string short_dump(const json& j) {
+  std::string s = j.dump();
+  if (s.size() > 60) s = s.substr(0, 57) + "...";
+  return s;
+}
+
+// A JSON number as a finite float; nullopt for anything else (including
+// doubles too large for a float).
+std::optional<float> finite_float(const json& j) {
+  if (!j.is_number()) return std::nullopt;
+  const double d = j.get<double>();
+  const float f = static_cast<float>(d);
+  if (!std::isfinite(d) || !std::isfinite(f)) return std::nullopt;
+  return f;
+}
+
+// Opacity of class `c` at `v`, with the ramp held constant beyond its end
+// points (v need not lie inside the class range).
+float ramp_at(const MaterialClass& c, float v) {
+  const auto& p = c.opacity;
+  if (p.empty()) return 0.0f;
+  if (v <= p.front().x) return p.front().y;
+  if (v >= p.back().x) return p.back().y;
+  auto it = std::upper_bound(p.begin(), p.end(), v,
+                             [](float value, const glm::vec2& q) { return value < q.x; });
+  const glm::vec2 b = *it, a = *(it - 1);
+  const double t = (static_cast<double>(v) - a.x) / (static_cast<double>(b.x) - a.x);
+  return static_cast<float>(a.y + t * (static_cast<double>(b.y) - a.y));
+}
+
+MaterialClass parse_class(const json& j, std::size_t index, const std::string& where) {
+  // Errors name the class by index until its name is known.
+  std::string at = "class " + std::to_string(index);
+  if (!j.is_object()) throw InputError(where, at + " must be an object, got " + short_dump(j));
+  static const std::array<std::string_view, 4> known = {"name", "range", "color", "opacity"};
+  for (const auto& [key, value] : j.items())
+    if (std::find(known.begin(), known.end(), key) == known.end())
+      throw InputError(where, at + ": unknown field '" + key + "' (fields: name, range, color, opacity)");
+  auto field = [&](const char* name) -> const json& {
+    if (!j.contains(name)) throw InputError(where, at + ": missing field '" + name + "'");
+    return j.at(name);
+  };
+
+  MaterialClass c;
+  const json& name = field("name");
+  if (!name.is_string()) throw InputError(where, at + ": 'name' must be a string");
+  c.name = name.get<std::string>();
+  if (c.name.empty()) throw InputError(where, at + ": 'name' is empty");
+  at += " ('" + c.name + "')";
+  const std::string& who = at;
+
+  const json& range = field("range");
+  std::optional<float> lo, hi;
+  if (range.is_array() && range.size() == 2) {
+    lo = finite_float(range[0]);
+    hi = finite_float(range[1]);
+  }
+  if (!lo || !hi)
+    throw InputError(where, who + ": 'range' must be [lo, hi], two finite numbers, got " +
+                                short_dump(range));
+  c.lo = *lo;
+  c.hi = *hi;
+  if (!(c.lo < c.hi))
+    throw InputError(where, who + ": range " + range_text(c) + " is empty (needs lo < hi)");
+
+  const json& colour = field("color");
+  bool colour_ok = colour.is_array() && colour.size() == 3;
+  for (std::size_t k = 0; colour_ok && k < 3; ++k) {
+    auto f = finite_float(colour[k]);
+    colour_ok = f && *f >= 0.0f && *f <= 1.0f;
+    if (colour_ok) c.colour[static_cast<int>(k)] = *f;
+  }
+  if (!colour_ok)
+    throw InputError(where, who + ": 'color' must be [r, g, b] with components in [0, 1], got " +
+                                short_dump(colour));
+
+  const json& ramp = field("opacity");
+  if (!ramp.is_array() || ramp.empty())
+    throw InputError(where, who + ": 'opacity' must be a non-empty list of [value, opacity] points");
+  for (const json& point : ramp) {
+    std::optional<float> v, a;
+    if (point.is_array() && point.size() == 2) {
+      v = finite_float(point[0]);
+      a = finite_float(point[1]);
+    }
+    if (!v || !a)
+      throw InputError(where, who + ": opacity point " + short_dump(point) +
+                                  " is not [value, opacity] with finite numbers");
+    if (*a < 0.0f || *a > 1.0f)
+      throw InputError(where, who + ": opacity " + fmt(*a) + " at value " + fmt(*v) +
+                                  " is outside [0, 1]");
+    if (*v < c.lo || *v > c.hi)
+      throw InputError(where, who + ": opacity point at value " + fmt(*v) +
+                                  " lies outside the class range [" + fmt(c.lo) + ", " + fmt(c.hi) + "]");
+    if (!c.opacity.empty() && !(*v > c.opacity.back().x))
+      throw InputError(where, who + ": opacity point values must increase (" + fmt(*v) +
+                                  " follows " + fmt(c.opacity.back().x) + ")");
+    c.opacity.emplace_back(*v, *a);
+  }
+  return c;
+}
+
+}  // namespace
+
+TransferFunction TransferFunction::parse(std::string_view json_text, const std::string& where) {
+  json j;
+  try {
+    j = json::parse(json_text.begin(), json_text.end());
+  } catch (const json::exception& e) {
+    // Drop nlohmann's "[json.exception.parse_error.101] " prefix; keep the
+    // line and column.
+    std::string msg = e.what();
+    if (!msg.empty() && msg[0] == '[')
+      if (auto p = msg.find("] "); p != std::string::npos) msg = msg.substr(p + 2);
+    throw InputError(where, "malformed JSON: " + msg);
+  }
+  if (!j.is_object()) throw InputError(where, "expected a JSON object, got " + short_dump(j));
+  for (const auto& [key, value] : j.items())
+    if (key != "unit_distance" && key != "classes")
+      throw InputError(where, "unknown field '" + key + "' (fields: unit_distance, classes)");
+
+  TransferFunction tf;
+  if (j.contains("unit_distance")) {
+    const json& u = j["unit_distance"];
+    if (!u.is_number() || !std::isfinite(u.get<double>()) || !(u.get<double>() > 0))
+      throw InputError(where, "'unit_distance' must be a positive number, got " + short_dump(u));
+    tf.unit_distance_ = u.get<double>();
+  }
+  if (!j.contains("classes")) throw InputError(where, "missing field 'classes'");
+  const json& classes = j["classes"];
+  if (!classes.is_array()) throw InputError(where, "'classes' must be a list of classes");
+  if (classes.size() > static_cast<std::size_t>(max_classes))
+    throw InputError(where, std::to_string(classes.size()) + " classes; at most " +
+                                std::to_string(max_classes) + " fit in a byte-sized class id");
+
+  for (std::size_t i = 0; i < classes.size(); ++i) {
+    MaterialClass c = parse_class(classes[i], i, where);
+    if (tf.find(c.name) >= 0) throw InputError(where, "duplicate class name '" + c.name + "'");
+    if (!tf.classes_.empty()) {
+      const MaterialClass& prev = tf.classes_.back();
+      // Sorted, disjoint ranges make classify() a binary search and the class
+      // order in the file the class ids.
+      if (c.lo < prev.lo)
+        throw InputError(where, "classes are not sorted by range: '" + c.name + "' " +
+                                    range_text(c) + " comes after '" + prev.name + "' " +
+                                    range_text(prev));
+      if (c.lo < prev.hi)
+        throw InputError(where, "class ranges overlap: '" + prev.name + "' " + range_text(prev) +
+                                    " and '" + c.name + "' " + range_text(c));
+    }
+    tf.classes_.push_back(std::move(c));
+    tf.los_.push_back(tf.classes_.back().lo);
+  }
+  return tf;
+}
+
+TransferFunction TransferFunction::load(const std::string& path) {
+  std::error_code ec;
+  if (!std::filesystem::exists(path, ec)) throw InputError(path, "no such file");
+  if (std::filesystem::is_directory(path, ec)) throw InputError(path, "is a directory, not a file");
+  std::ifstream in(path, std::ios::binary);
+  if (!in) throw InputError(path, "cannot read");
+  std::ostringstream text;
+  text << in.rdbuf();
+  if (in.bad()) throw InputError(path, "read failed");
+  return parse(text.str(), path);
+}
+
+TransferFunction TransferFunction::sloth_default() {
+  struct Look {
+    Material id;
+    float peak;  // opacity per voxel of travel at the nominal value
+    glm::vec3 colour;
+  };
+  // Bone and heart are the structures the experiments look at; the soft
+  // tissues are faint enough that a ray crosses the body without saturating.
+  static const std::array<Look, 6> looks = {{
+      {Material::skin, 0.03f, {0.90f, 0.72f, 0.62f}},
+      {Material::fat, 0.01f, {0.95f, 0.88f, 0.55f}},
+      {Material::soft, 0.02f, {0.80f, 0.32f, 0.30f}},
+      {Material::lung, 0.004f, {0.62f, 0.66f, 0.92f}},
+      {Material::heart, 0.35f, {0.95f, 0.12f, 0.12f}},
+      {Material::bone, 0.7f, {1.0f, 0.98f, 0.92f}},
+  }};
+  std::vector<MaterialClass> classes;
+  for (const Look& look : looks) {
+    const MaterialInfo& m = material_info(look.id);
+    // Zero at the bottom of the range, full at the nominal value, held to
+    // the top: partial-volume voxels at a boundary with a less dense
+    // material fade in instead of drawing a hard shell.
+    classes.push_back({std::string(m.name), m.range_lo, m.range_hi, look.colour,
+                       {{m.range_lo, 0.0f}, {m.nominal, look.peak}, {m.range_hi, look.peak}}});
+  }
+  std::sort(classes.begin(), classes.end(),
+            [](const MaterialClass& a, const MaterialClass& b) { return a.lo < b.lo; });
+  TransferFunction tf;
+  tf.classes_ = std::move(classes);
+  for (const auto& c : tf.classes_) tf.los_.push_back(c.lo);
+  return tf;
+}
+
+std::string TransferFunction::to_json() const {
+  // Written by hand so that each class stays on two readable lines.
+  std::ostringstream s;
+  s << "{\n  \"unit_distance\": " << json(unit_distance_).dump() << ",\n  \"classes\": [";
+  for (std::size_t i = 0; i < classes_.size(); ++i) {
+    const MaterialClass& c = classes_[i];
+    s << (i ? ",\n" : "\n") << "    {\"name\": " << json(c.name).dump() << ", \"range\": ["
+      << fmt(c.lo) << ", " << fmt(c.hi) << "], \"color\": [" << fmt(c.colour.r) << ", "
+      << fmt(c.colour.g) << ", " << fmt(c.colour.b) << "],\n     \"opacity\": [";
+    for (std::size_t k = 0; k < c.opacity.size(); ++k)
+      s << (k ? ", " : "") << "[" << fmt(c.opacity[k].x) << ", " << fmt(c.opacity[k].y) << "]";
+    s << "]}";
+  }
+  s << (classes_.empty() ? "]\n}\n" : "\n  ]\n}\n");
+  return s.str();
+}
+
+void TransferFunction::save(const std::string& path) const {
+  const std::string text = to_json();
+  write_file_atomically(path, [&](std::ostream& out) { out << text; });
+}
+
+int TransferFunction::find(std::string_view name) const {
+  for (std::size_t i = 0; i < classes_.size(); ++i)
+    if (classes_[i].name == name) return static_cast<int>(i);
+  return -1;
+}
+
+int TransferFunction::classify(float v) const {
+  // The last class whose lo <= v is the only candidate; NaN compares false
+  // everywhere and ends up outside every class.
+  auto it = std::upper_bound(los_.begin(), los_.end(), v);
+  if (it == los_.begin()) return -1;
+  const auto i = static_cast<std::size_t>(it - los_.begin()) - 1;
+  return v < classes_[i].hi ? static_cast<int>(i) : -1;
+}
+
+TransferFunction::Sample TransferFunction::lookup(float v) const {
+  const int id = classify(v);
+  if (id < 0) return {-1, 0.0f, glm::vec3(0.0f)};
+  const MaterialClass& c = classes_[static_cast<std::size_t>(id)];
+  return {id, ramp_at(c, v), c.colour};
+}
+
+bool TransferFunction::transparent_everywhere(float lo, float hi) const {
+  if (std::isnan(lo) || std::isnan(hi)) return false;  // unknown range: assume visible
+  if (lo > hi) return true;                            // empty interval
+  for (const MaterialClass& c : classes_) {
+    if (c.lo > hi) break;  // sorted: no later class can overlap
+    if (c.hi <= lo) continue;
+    // The ramp is piecewise linear, so its maximum over [a, b] is at an end
+    // or at a ramp point in between. b may be the excluded class end: values
+    // just below it have (almost) that opacity.
+    const float a = std::max(lo, c.lo), b = std::min(hi, c.hi);
+    if (ramp_at(c, a) > 0.0f || ramp_at(c, b) > 0.0f) return false;
+    for (const glm::vec2& p : c.opacity)
+      if (p.x > a && p.x < b && p.y > 0.0f) return false;
+  }
+  return true;
+}
+
+}  // namespace vplane::datasets

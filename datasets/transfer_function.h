@@ -1,0 +1,72 @@
+// Transfer functions: named material classes, each a value range [lo, hi)
+// with a colour and a piecewise-linear opacity ramp. Opacity is given per
+// `unit_distance` of sample spacing (in voxels); renderers correct it for
+// other spacings. Values outside every class are transparent (class -1).
+// The JSON format is described in the README section "Transfer functions".
+#pragma once
+
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <glm/vec2.hpp>
+#include <glm/vec3.hpp>
+
+namespace vplane::datasets {
+
+struct MaterialClass {
+  std::string name;
+  float lo = 0, hi = 0;  // value range [lo, hi)
+  glm::vec3 colour{0.0f};
+  // Ramp points (value, opacity) with strictly increasing values inside
+  // [lo, hi]; opacity is interpolated linearly between points and held at
+  // the end values towards the range ends.
+  std::vector<glm::vec2> opacity;
+};
+
+class TransferFunction {
+ public:
+  // Class ids must fit in a byte, with one value left for "no class".
+  static constexpr int max_classes = 254;
+
+  // `where` names the source (a file name) in error messages. Throws
+  // InputError(where, problem) for anything that is not a valid transfer
+  // function.
+  static TransferFunction parse(std::string_view json_text, const std::string& where);
+  static TransferFunction load(const std::string& path);
+  // The sloth phantom's classes from materials.h (also datasets/sloth.tf.json).
+  static TransferFunction sloth_default();
+
+  std::string to_json() const;
+  void save(const std::string& path) const;  // atomic
+
+  int class_count() const { return static_cast<int>(classes_.size()); }
+  const MaterialClass& at(int i) const { return classes_.at(static_cast<std::size_t>(i)); }
+  int find(std::string_view name) const;  // -1 if absent
+
+  // Class index (classes are sorted by range) or -1 (outside every class, NaN).
+  int classify(float v) const;
+
+  struct Sample {
+    int class_id;
+    float opacity;  // per unit_distance
+    glm::vec3 colour;
+  };
+  // Transparent values give {-1, 0, {0, 0, 0}}.
+  Sample lookup(float v) const;
+
+  double unit_distance() const { return unit_distance_; }
+
+  // True if every value in [lo, hi] has zero opacity, e.g. for skipping a
+  // brick whose value range is [lo, hi]. Conservative: a class whose ramp is
+  // positive anywhere in the interval (or arbitrarily close to it from
+  // inside the class) makes it false.
+  bool transparent_everywhere(float lo, float hi) const;
+
+ private:
+  double unit_distance_ = 1.0;
+  std::vector<MaterialClass> classes_;  // sorted, disjoint ranges
+  std::vector<float> los_;              // classes_[i].lo, for the binary search
+};
+
+}  // namespace vplane::datasets

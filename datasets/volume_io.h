@@ -1,0 +1,123 @@
+// Reading and writing volumes: OpenVDB (.vdb) and raw voxels with a JSON
+// sidecar (FILE.raw + FILE.raw.json). Every reader checks its input and
+// throws InputError(path, problem) rather than trusting it; every writer is
+// atomic (see atomic_file.h). The file conventions are described in the
+// README section "Volume files".
+#pragma once
+
+#include <cstddef>
+#include <cstdint>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <vector>
+
+#include <glm/vec3.hpp>
+
+#include "datasets/volume.h"
+
+namespace vplane::datasets {
+
+// Dense boxes larger than this are refused at load (and never computed in a
+// type that could wrap): 2^34 voxels, 64 GiB of floats.
+inline constexpr std::int64_t max_voxels = std::int64_t{1} << 34;
+
+// Air in our phantoms; the default background of written .vdb grids and the
+// value non-finite voxels are mapped to.
+inline constexpr float air_value = -1000.0f;
+
+struct ReadOptions {
+  // What to do with NaN/Inf voxels: refuse the file (default), map them all
+  // to `background`, or clamp (NaN -> background, +Inf -> the largest finite
+  // value of the volume, -Inf -> the smallest).
+  enum class NonFinite { reject, zero, clamp };
+  NonFinite nonfinite = NonFinite::reject;
+  float background = air_value;
+  // If set, receives the number of voxels the zero/clamp mapping changed.
+  std::size_t* mapped = nullptr;
+};
+
+// "reject", "zero", "clamp" (the --nonfinite values); nullopt otherwise.
+std::optional<ReadOptions::NonFinite> nonfinite_from_name(std::string_view name);
+
+struct WriteOptions {
+  // .vdb: voxels bit-identical to this value are left inactive (sparse).
+  float background = air_value;
+  // Free text kept with the file (grid metadata "vplane_description" in a
+  // .vdb, "description" in a sidecar); empty: none.
+  std::string description;
+};
+
+enum class RawType { u8, u16, i16, f32 };
+enum class Endian { little, big };
+
+std::string_view raw_type_name(RawType t);      // "u8", "u16", "i16", "f32"
+std::optional<RawType> raw_type_from_name(std::string_view name);
+std::size_t raw_type_size(RawType t);
+
+// Everything the sidecar says about a raw file.
+struct RawHeader {
+  Dims dims;
+  RawType type = RawType::f32;
+  Endian endian = Endian::little;
+  glm::dvec3 spacing{1.0};
+  std::uint64_t offset = 0;  // header bytes to skip at the start of the raw file
+  std::string description;   // optional free text
+};
+
+// ---- OpenVDB ---------------------------------------------------------------
+
+// Reads the float grid `grid_name` into a dense volume. The dense box is the
+// one the writer recorded ("vplane_dims" metadata, voxel (0,0,0) at index
+// (0,0,0)), else the active voxel bounding box; spacing is the transform's
+// voxel size.
+Volume read_vdb(const std::string& path, const std::string& grid_name = "density",
+                const ReadOptions& options = {});
+
+// Writes one FloatGrid named `grid_name`; voxels equal to options.background
+// stay inactive, the dense box is stored as "vplane_dims" metadata.
+void write_vdb(const std::string& path, const Volume& volume,
+               const std::string& grid_name = "density", const WriteOptions& options = {});
+
+// Names of the grids in a .vdb file (InputError if it is not one).
+std::vector<std::string> vdb_grid_names(const std::string& path);
+
+// ---- Raw + JSON sidecar ----------------------------------------------------
+
+// The sidecar of FILE.raw is FILE.raw.json; given either name, these return
+// the other half of the pair.
+std::string sidecar_path(const std::string& path_of_raw_or_sidecar);
+std::string raw_path(const std::string& path_of_raw_or_sidecar);
+
+// Parses and checks a sidecar (not the raw file it describes).
+RawHeader read_raw_header(const std::string& sidecar);
+
+// Reads FILE.raw given either FILE.raw or FILE.raw.json; integer types are
+// converted to float exactly.
+Volume read_raw(const std::string& path_of_raw_or_sidecar, const ReadOptions& options = {});
+
+// Writes FILE.raw and FILE.raw.json. For integer types every voxel must be
+// finite and inside the type's range once rounded to the nearest integer,
+// else InputError (and nothing is written).
+void write_raw(const std::string& path_raw, const Volume& volume, RawType type = RawType::f32,
+               Endian endian = Endian::little, const std::string& description = {});
+
+// Labels (material ids) as u8 raw + sidecar.
+void write_raw(const std::string& path_raw, const LabelVolume& labels,
+               const std::string& description = {});
+LabelVolume read_label_raw(const std::string& path_of_raw_or_sidecar);
+
+// ---- By extension ----------------------------------------------------------
+
+enum class VolumeFormat { vdb, raw };
+// .vdb -> vdb; .raw or .json -> raw; anything else: InputError(path, ...).
+VolumeFormat volume_format(const std::string& path);
+
+// read_vdb or read_raw by extension; `grid_name` is used for .vdb only.
+Volume read_volume(const std::string& path, const ReadOptions& options = {},
+                   const std::string& grid_name = "density");
+
+// write_vdb ("density") or write_raw (f32, little endian) by extension.
+void write_volume(const std::string& path, const Volume& volume, const WriteOptions& options = {});
+
+}  // namespace vplane::datasets

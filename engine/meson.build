@@ -1,0 +1,12 @@
+engine_sources = files(
+  'compositor.cpp',
+  'search_path.cpp',
+  'tool_math.cpp',
+  'virtual_plane.cpp',
+)
+engine_lib = static_library('vplane_engine', engine_sources,
+  include_directories : top_inc,
+  dependencies : [glm_dep, tbb_dep, datasets_dep])
+engine_dep = declare_dependency(link_with : engine_lib,
+  include_directories : top_inc,
+  dependencies : [glm_dep, tbb_dep, datasets_dep])

@@ -1,0 +1,58 @@
+// The arithmetic of the selective tools in forms that cannot divide by zero,
+// go negative or overflow (design notes sections 1-3).
+#pragma once
+
+#include <algorithm>
+#include <cmath>
+#include <cstdint>
+#include <span>
+#include <vector>
+
+namespace vplane::engine {
+
+// 1 - prod(1 - o_i) for an accumulated L = sum log1p(-o_i) <= 0.
+inline double opacity_of_log_transmittance(double log_t) {
+  const double a = -std::expm1(log_t);
+  return a > 0.0 ? (a < 1.0 ? a : 1.0) : 0.0;
+}
+
+// The bounded ("carry") rounding policy: after the samples whose log
+// transmittance sums to log_t, round(N (1 - T)) cells are filled. Each count
+// is within 1/2 of the exact one, at every depth.
+inline int carry_filled(double log_t, int cells) {
+  const double f = opacity_of_log_transmittance(log_t);
+  const double c = std::floor(f * cells + 0.5);
+  return c <= 0.0 ? 0 : (c >= cells ? cells : static_cast<int>(c));
+}
+
+// The paper's rounding: of `cells` candidates, a sample of fraction f takes
+// one every 1/f, i.e. floor(cells * f) of them, each sample on its own.
+inline int paper_share(int cells, double f) {
+  if (!(f > 0.0) || cells <= 0) return 0;
+  if (f >= 1.0) return cells;
+  const double c = std::floor(cells * f + 1e-9);  // 1e-9: exact products stay exact
+  return c >= cells ? cells : static_cast<int>(c);
+}
+
+// Intensification of A from o_a to o_new > o_a: the fraction of every cell
+// behind A (owned or vacant) that A takes, q = (o_new - o_a) / (1 - o_a).
+inline double intensify_fraction(double o_a, double o_new) {
+  if (!(o_new > o_a)) return 0.0;
+  if (o_a >= 1.0) return 0.0;
+  return std::clamp((o_new - o_a) / (1.0 - o_a), 0.0, 1.0);
+}
+
+// Refinement: the fraction f_i of A's cells not yet given to B_1..B_{i-1}
+// that B_i takes, f_i = o_i / (1 - prod_{j>=i}(1 - o_j)) (f_m = 1). Stable:
+// the suffix products come from sums of log1p, nothing divides by ~0.
+std::vector<double> refine_fractions(std::span<const double> o_b);
+
+// The paper's newstp recurrence in its general form (its printed case for
+// B_2 is a typo), newstp_i = stp_i (o_a - 1 + P_{i-1}) / P_{i-1}, for
+// checking that the stable fractions above are 1 / newstp with o_a = o_B.
+std::vector<double> paper_newstp(double o_a, std::span<const double> o_b);
+
+// Composite opacity of a run of samples, 1 - prod(1 - o_i).
+double composite_opacity(std::span<const double> o);
+
+}  // namespace vplane::engine

@@ -1,0 +1,866 @@
+// Layouts, rounding policies and the three tools of the virtual plane.
+//
+// Every operation is a template over the cell layout, so the per-cell work
+// has no virtual call; VirtualPlane dispatches once per call.
+#include "engine/virtual_plane.h"
+
+#include <algorithm>
+#include <cmath>
+#include <numeric>
+#include <stdexcept>
+
+#include "engine/tool_math.h"
+
+namespace vplane::engine {
+
+std::string_view layout_name(Layout l) { return l == Layout::faithful ? "faithful" : "compact"; }
+std::string_view policy_name(Policy p) { return p == Policy::carry ? "carry" : "paper"; }
+
+EditStats& EditStats::operator+=(const EditStats& o) {
+  pixels += o.pixels;
+  samples += o.samples;
+  cells_written += o.cells_written;
+  continuations.insert(continuations.end(), o.continuations.begin(), o.continuations.end());
+  return *this;
+}
+
+double carry_bound(std::span<const SampleRecord> samples, int cells) {
+  double worst = 0.0;
+  for (int ch = 0; ch < 3; ++ch) {
+    double tv = 0.0;
+    for (std::size_t j = 0; j < samples.size(); ++j) {
+      const double c = samples[j].rgb[ch] / 255.0;
+      const double next = j + 1 < samples.size() ? samples[j + 1].rgb[ch] / 255.0 : 0.0;
+      tv += std::abs(c - next);
+    }
+    worst = std::max(worst, tv);
+  }
+  return worst / (2.0 * cells);
+}
+
+namespace {
+
+constexpr std::uint16_t no_slot = 0xFFFF;
+constexpr std::uint32_t no_sample = UINT32_MAX;
+
+// What both layouts keep per pixel besides their cells.
+struct PixelBase {
+  std::vector<SampleRecord> samples;  // front to back, ids increasing
+  double log_t = 0.0;                 // sum of log1p(-O) over samples, in order
+  std::uint16_t filled = 0;
+  std::uint16_t vacant_from = 0;  // every path position before it is filled
+};
+
+// ---- compact layout: 2 bytes a cell -------------------------------------
+struct CompactLayout {
+  static constexpr Layout kind = Layout::compact;
+  struct Pixel : PixelBase {
+    std::vector<std::uint16_t> cells;        // owner slot, no_slot = vacant
+    std::vector<std::uint32_t> slot_sample;  // slot -> sample index
+    std::vector<std::uint16_t> free_slots;
+  };
+  static void init(Pixel& p, int n) { p.cells.assign(static_cast<std::size_t>(n), no_slot); }
+  static bool vacant(const Pixel& p, int c) { return p.cells[static_cast<std::size_t>(c)] == no_slot; }
+  static std::int64_t owner(const Pixel& p, int c) {
+    const std::uint16_t s = p.cells[static_cast<std::size_t>(c)];
+    return s == no_slot ? -1 : static_cast<std::int64_t>(p.slot_sample[s]);
+  }
+  static void assign(Pixel& p, int c, std::size_t j) {
+    SampleRecord& r = p.samples[j];
+    if (r.slot == no_slot) {
+      if (!p.free_slots.empty()) {
+        r.slot = p.free_slots.back();
+        p.free_slots.pop_back();
+        p.slot_sample[r.slot] = static_cast<std::uint32_t>(j);
+      } else {
+        r.slot = static_cast<std::uint16_t>(p.slot_sample.size());
+        p.slot_sample.push_back(static_cast<std::uint32_t>(j));
+      }
+    }
+    p.cells[static_cast<std::size_t>(c)] = r.slot;
+  }
+  static void vacate(Pixel& p, int c) { p.cells[static_cast<std::size_t>(c)] = no_slot; }
+  static void release_slot(Pixel& p, std::size_t j) {
+    SampleRecord& r = p.samples[j];
+    if (r.slot == no_slot) return;
+    p.slot_sample[r.slot] = no_sample;
+    p.free_slots.push_back(r.slot);
+    r.slot = no_slot;
+  }
+  static void shift_indices(Pixel& p, std::size_t from, std::int64_t by) {
+    for (auto& s : p.slot_sample)
+      if (s != no_sample && s >= from) s = static_cast<std::uint32_t>(s + by);
+  }
+  static void finish(Pixel& p, const SearchPath&, int, int) {
+    for (std::size_t j = 0; j < p.samples.size(); ++j)
+      if (p.samples[j].count == 0) release_slot(p, j);
+  }
+  static void colour_sum(const Pixel& p, std::uint64_t sum[3]) {
+    sum[0] = sum[1] = sum[2] = 0;
+    for (const auto& r : p.samples)
+      for (int ch = 0; ch < 3; ++ch) sum[ch] += std::uint64_t(r.count) * r.rgb[ch];
+  }
+  static std::size_t cell_bytes(const Pixel& p) { return p.cells.capacity() * sizeof(std::uint16_t); }
+  static std::size_t index_bytes(const Pixel& p) {
+    return p.slot_sample.capacity() * sizeof(std::uint32_t) + p.free_slots.capacity() * sizeof(std::uint16_t);
+  }
+  static std::string validate(const Pixel& p, const SearchPath&, int, int) {
+    for (std::size_t j = 0; j < p.samples.size(); ++j) {
+      const auto& r = p.samples[j];
+      if ((r.count > 0) != (r.slot != no_slot)) return "slot present iff the sample owns cells";
+      if (r.slot != no_slot && p.slot_sample[r.slot] != j) return "slot table points elsewhere";
+    }
+    return {};
+  }
+};
+
+// ---- faithful layout: the paper's Virtual_cell ----------------------------
+struct FaithfulLayout {
+  static constexpr Layout kind = Layout::faithful;
+  struct Pixel : PixelBase {
+    std::vector<VirtualCell> cells;
+    int headx = -1, heady = -1;  // first cell of the first owner
+  };
+  static VirtualCell empty_cell() { return VirtualCell{0, 0, 0, -1, 0, -1, -1, -1, -1}; }
+  static void init(Pixel& p, int n) { p.cells.assign(static_cast<std::size_t>(n), empty_cell()); }
+  static bool vacant(const Pixel& p, int c) { return p.cells[static_cast<std::size_t>(c)].object_num < 0; }
+  static std::int64_t owner(const Pixel& p, int c) {
+    const int id = p.cells[static_cast<std::size_t>(c)].object_num;
+    if (id < 0) return -1;
+    auto it = std::lower_bound(p.samples.begin(), p.samples.end(), static_cast<std::uint32_t>(id),
+                               [](const SampleRecord& r, std::uint32_t v) { return r.id < v; });
+    return it - p.samples.begin();
+  }
+  static void assign(Pixel& p, int c, std::size_t j) {
+    const SampleRecord& r = p.samples[j];
+    VirtualCell& v = p.cells[static_cast<std::size_t>(c)];
+    v.red = r.rgb[0];
+    v.green = r.rgb[1];
+    v.blue = r.rgb[2];
+    v.object_num = static_cast<int>(r.id);
+    v.class_id = r.class_id;
+  }
+  static void vacate(Pixel& p, int c) { p.cells[static_cast<std::size_t>(c)] = empty_cell(); }
+  static void release_slot(Pixel&, std::size_t) {}
+  static void shift_indices(Pixel&, std::size_t, std::int64_t) {}
+  // Rebuild the links along the path: near = next cell of the same owner,
+  // hind = first cell of the next owner (depth order), head = first owner.
+  static void finish(Pixel& p, const SearchPath& path, int px, int py) {
+    const int k = path.rate(), n = path.cells();
+    std::vector<int> first(p.samples.size(), -1), last(p.samples.size(), -1);
+    for (int pos = 0; pos < n; ++pos) {
+      const int c = path.cell(pos);
+      VirtualCell& v = p.cells[static_cast<std::size_t>(c)];
+      v.nearx = v.neary = v.hindx = v.hindy = -1;
+      const std::int64_t j = owner(p, c);
+      if (j < 0) continue;
+      const auto ju = static_cast<std::size_t>(j);
+      if (last[ju] >= 0) {
+        VirtualCell& prev = p.cells[static_cast<std::size_t>(last[ju])];
+        prev.nearx = px * k + c % k;
+        prev.neary = py * k + c / k;
+      } else {
+        first[ju] = c;
+      }
+      last[ju] = c;
+    }
+    p.headx = p.heady = -1;
+    int prev_first = -1;
+    for (std::size_t j = 0; j < p.samples.size(); ++j) {
+      if (first[j] < 0) continue;
+      const int gx = px * k + first[j] % k, gy = py * k + first[j] / k;
+      if (prev_first < 0) {
+        p.headx = gx;
+        p.heady = gy;
+      } else {
+        VirtualCell& pv = p.cells[static_cast<std::size_t>(prev_first)];
+        pv.hindx = gx;
+        pv.hindy = gy;
+      }
+      prev_first = first[j];
+    }
+  }
+  static void colour_sum(const Pixel& p, std::uint64_t sum[3]) {
+    sum[0] = sum[1] = sum[2] = 0;
+    for (const VirtualCell& v : p.cells) {
+      sum[0] += v.red;
+      sum[1] += v.green;
+      sum[2] += v.blue;
+    }
+  }
+  static std::size_t cell_bytes(const Pixel& p) { return p.cells.capacity() * sizeof(VirtualCell); }
+  static std::size_t index_bytes(const Pixel&) { return 0; }
+  // The links must enumerate exactly each owner's cells, in path order.
+  static std::string validate(const Pixel& p, const SearchPath& path, int px, int py) {
+    const int k = path.rate();
+    auto local = [&](int gx, int gy) { return (gy - py * k) * k + (gx - px * k); };
+    std::size_t owners_seen = 0;
+    int hx = p.headx, hy = p.heady;
+    std::int64_t prev_owner = -1;
+    while (hx >= 0) {
+      const int c = local(hx, hy);
+      if (c < 0 || c >= path.cells()) return "hind link leaves the pixel";
+      const std::int64_t j = owner(p, c);
+      if (j <= prev_owner) return "owners not in depth order along hind links";
+      std::size_t cnt = 0;
+      int cx = hx, cy = hy, prev_pos = -1;
+      while (cx >= 0) {
+        const int cc = local(cx, cy);
+        if (cc < 0 || cc >= path.cells() || owner(p, cc) != j) return "near link to another owner";
+        if (path.position(cc) <= prev_pos) return "near links not in path order";
+        prev_pos = path.position(cc);
+        ++cnt;
+        const VirtualCell& v = p.cells[static_cast<std::size_t>(cc)];
+        cx = v.nearx;
+        cy = v.neary;
+        if (cnt > static_cast<std::size_t>(path.cells())) return "near links loop";
+      }
+      if (cnt != p.samples[static_cast<std::size_t>(j)].count) return "near links miss cells";
+      ++owners_seen;
+      prev_owner = j;
+      const VirtualCell& v = p.cells[static_cast<std::size_t>(c)];
+      hx = v.hindx;
+      hy = v.hindy;
+      if (owners_seen > p.samples.size()) return "hind links loop";
+    }
+    std::size_t owning = 0;
+    for (const auto& r : p.samples) owning += r.count > 0;
+    if (owning != owners_seen) return "hind links miss owners";
+    return {};
+  }
+};
+
+// Which of m candidates (in path order) to take or give up. On the scan path
+// a share is spread by stepping, as in the paper; on the Bayer path the path
+// itself spreads a run, so a sample takes the first and gives up the last.
+void pick(PathKind kind, bool take, int m, int r, std::vector<int>& out) {
+  out.clear();
+  if (r <= 0) return;
+  if (r >= m) {
+    for (int i = 0; i < m; ++i) out.push_back(i);
+    return;
+  }
+  if (kind == PathKind::scan) {
+    for (int i = 0; i < m; ++i)
+      if (((static_cast<std::int64_t>(i) + 1) * r) / m > (static_cast<std::int64_t>(i) * r) / m)
+        out.push_back(i);
+  } else if (take) {
+    for (int i = 0; i < r; ++i) out.push_back(i);
+  } else {
+    for (int i = m - r; i < m; ++i) out.push_back(i);
+  }
+}
+
+}  // namespace
+
+// ---------------------------------------------------------------------------
+struct VirtualPlane::Impl {
+  virtual ~Impl() = default;
+  explicit Impl(const PlaneConfig& c) : config(c), path(c.rate, c.path) {}
+  PlaneConfig config;
+  SearchPath path;
+
+  virtual std::size_t fill(int x, int y, std::span<const Sample> s) = 0;
+  virtual EditStats set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> e) = 0;
+  virtual EditStats refine(int x, int y, std::span<const Replacement> r) = 0;
+  virtual EditStats scale_opacity(const Selection& sel, double factor) = 0;
+  virtual glm::vec4 pixel(int x, int y) const = 0;
+  virtual bool allocated(int x, int y) const = 0;
+  virtual int filled(int x, int y) const = 0;
+  virtual double log_t(int x, int y) const = 0;
+  virtual std::span<const SampleRecord> samples(int x, int y) const = 0;
+  virtual std::int64_t cell_owner(int x, int y, int c) const = 0;
+  virtual PlaneBytes bytes() const = 0;
+  virtual std::size_t allocated_pixels() const = 0;
+  virtual std::string validate() const = 0;
+};
+
+namespace {
+
+template <class L>
+class PlaneT final : public VirtualPlane::Impl {
+  using Pixel = typename L::Pixel;
+
+ public:
+  explicit PlaneT(const PlaneConfig& c)
+      : Impl(c), pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height)) {}
+
+  std::size_t fill(int x, int y, std::span<const Sample> in) override {
+    if (in.empty()) return 0;
+    Pixel& p = get(x, y);
+    std::size_t written = 0;
+    const int n = path.cells();
+    for (const Sample& s : in) {
+      if (!p.samples.empty() && s.id <= p.samples.back().id)
+        throw std::invalid_argument("virtual plane: sample ids must increase front to back");
+      p.samples.push_back(record(s));
+      const double o = p.samples.back().opacity;
+      p.log_t += std::log1p(-o);
+      const int vacant = n - p.filled;
+      if (vacant == 0) continue;
+      const int take = config.policy == Policy::carry ? carry_filled(p.log_t, n) - p.filled
+                                                      : paper_share(vacant, o);
+      if (take <= 0) continue;
+      const std::size_t j = p.samples.size() - 1;
+      cand_.clear();
+      for (int pos = p.vacant_from; pos < n; ++pos) {
+        const int c = path.cell(pos);
+        if (L::vacant(p, c)) {
+          cand_.push_back(c);
+          if (config.path == PathKind::bayer && static_cast<int>(cand_.size()) == take) break;
+        }
+      }
+      pick(config.path, true, static_cast<int>(cand_.size()), take, idx_);
+      for (int i : idx_) L::assign(p, cand_[static_cast<std::size_t>(i)], j);
+      p.samples[j].count = static_cast<std::uint16_t>(idx_.size());
+      p.filled = static_cast<std::uint16_t>(p.filled + idx_.size());
+      written += idx_.size();
+      advance_vacant_from(p);
+    }
+    L::finish(p, path, x, y);
+    return written;
+  }
+
+  EditStats set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> in) override {
+    EditStats st;
+    Pixel* p = find(x, y);
+    if (!p || in.empty()) return st;
+    std::vector<std::pair<std::size_t, double>> edits;
+    for (const auto& [id, o] : in) {
+      const std::int64_t j = index_of(*p, id);
+      if (j < 0) throw std::invalid_argument("virtual plane: no sample with that id in the pixel");
+      if (!edits.empty() && static_cast<std::size_t>(j) <= edits.back().first)
+        throw std::invalid_argument("virtual plane: edits must be front to back");
+      edits.emplace_back(static_cast<std::size_t>(j), sanitize_opacity(o));
+    }
+    edit_pixel(*p, x, y, edits, st);
+    return st;
+  }
+
+  EditStats scale_opacity(const Selection& sel, double factor) override {
+    EditStats st;
+    if (!(factor >= 0.0) || !std::isfinite(factor))
+      throw std::invalid_argument("virtual plane: opacity factor must be finite and >= 0");
+    const int x0 = std::max(sel.x0, 0), y0 = std::max(sel.y0, 0);
+    const int x1 = std::min(sel.x1, config.width), y1 = std::min(sel.y1, config.height);
+    std::vector<std::pair<std::size_t, double>> edits;
+    for (int y = y0; y < y1; ++y)
+      for (int x = x0; x < x1; ++x) {
+        const std::size_t pi = static_cast<std::size_t>(y) * config.width + x;
+        if (sel.mask && !(*sel.mask)[pi]) continue;
+        Pixel* p = pixels_[pi].get();
+        if (!p) continue;
+        edits.clear();
+        // Samples are sorted by id: find the depth range, then filter class.
+        auto lo = std::lower_bound(p->samples.begin(), p->samples.end(), sel.id_lo,
+                                   [](const SampleRecord& r, std::uint32_t v) { return r.id < v; });
+        for (auto it = lo; it != p->samples.end() && it->id <= sel.id_hi; ++it)
+          if (sel.takes_class(it->class_id))
+            edits.emplace_back(static_cast<std::size_t>(it - p->samples.begin()),
+                               std::min(1.0, factor * double(it->opacity)));
+        if (edits.empty()) continue;
+        edit_pixel(*p, x, y, edits, st);
+      }
+    return st;
+  }
+
+  EditStats refine(int x, int y, std::span<const Replacement> reps) override {
+    EditStats st;
+    Pixel* pp = find(x, y);
+    if (!pp || reps.empty()) return st;
+    Pixel& p = *pp;
+    const int old_vacant = path.cells() - p.filled;
+    // Validate all replacements first so a bad one changes nothing.
+    std::vector<std::size_t> where;
+    for (const Replacement& r : reps) {
+      const std::int64_t j = index_of(p, r.id);
+      if (j < 0) throw std::invalid_argument("virtual plane: refine: no sample with that id");
+      const auto ju = static_cast<std::size_t>(j);
+      const std::uint32_t lo = ju > 0 ? p.samples[ju - 1].id : 0;
+      const std::uint32_t hi = ju + 1 < p.samples.size() ? p.samples[ju + 1].id : UINT32_MAX;
+      for (std::size_t i = 0; i < r.fine.size(); ++i) {
+        const std::uint32_t id = r.fine[i].id;
+        if ((ju > 0 && id <= lo) || (ju + 1 < p.samples.size() && id >= hi) ||
+            (i > 0 && id <= r.fine[i - 1].id))
+          throw std::invalid_argument("virtual plane: refine: fine ids must lie between the neighbours");
+      }
+      if (!where.empty() && ju <= where.back())
+        throw std::invalid_argument("virtual plane: refine: replacements must be front to back");
+      where.push_back(ju);
+    }
+    ++st.pixels;
+    // Back to front, so earlier indices stay valid; one rebalance after all.
+    const std::size_t first = where.front();
+    if (config.policy == Policy::carry) {
+      // A's cells fall vacant and go first to the B's; A's record goes
+      // before the B's arrive, so no two records ever share a depth key.
+      std::vector<int> freed;
+      for (std::size_t k = reps.size(); k-- > 0;) {
+        const std::size_t a = where[k];
+        for (int pos = 0; pos < path.cells(); ++pos) {
+          const int c = path.cell(pos);
+          if (L::owner(p, c) == static_cast<std::int64_t>(a)) {
+            L::vacate(p, c);
+            freed.push_back(c);
+            --p.filled;
+            ++st.cells_written;
+          }
+        }
+        p.samples[a].count = 0;
+        erase_record(p, a);
+        std::vector<SampleRecord> fine;
+        for (const Sample& s : reps[k].fine) fine.push_back(record(s));
+        p.samples.insert(p.samples.begin() + static_cast<std::ptrdiff_t>(a), fine.begin(), fine.end());
+        L::shift_indices(p, a, static_cast<std::int64_t>(fine.size()));
+        ++st.samples;
+      }
+      std::sort(freed.begin(), freed.end(), [&](int u, int v) { return path.position(u) < path.position(v); });
+      if (first < p.samples.size()) rebalance_carry(p, first, st, freed);
+    } else {
+      for (std::size_t k = reps.size(); k-- > 0;) {
+        paper_refine(p, where[k], reps[k].fine, st);
+        ++st.samples;
+      }
+    }
+    recompute_log_t(p);
+    finish_edit(p, x, y, old_vacant, st);
+    return st;
+  }
+
+  glm::vec4 pixel(int x, int y) const override {
+    const Pixel* p = find(x, y);
+    if (!p) return glm::vec4(0.0f);
+    std::uint64_t sum[3];
+    L::colour_sum(*p, sum);
+    const double n = path.cells();
+    return glm::vec4(static_cast<float>(sum[0] / (255.0 * n)), static_cast<float>(sum[1] / (255.0 * n)),
+                     static_cast<float>(sum[2] / (255.0 * n)), static_cast<float>(p->filled / n));
+  }
+  bool allocated(int x, int y) const override { return find(x, y) != nullptr; }
+  int filled(int x, int y) const override {
+    const Pixel* p = find(x, y);
+    return p ? p->filled : 0;
+  }
+  double log_t(int x, int y) const override {
+    const Pixel* p = find(x, y);
+    return p ? p->log_t : 0.0;
+  }
+  std::span<const SampleRecord> samples(int x, int y) const override {
+    const Pixel* p = find(x, y);
+    if (!p) return {};
+    return std::span<const SampleRecord>(p->samples);
+  }
+  std::int64_t cell_owner(int x, int y, int c) const override {
+    const Pixel* p = find(x, y);
+    if (!p || c < 0 || c >= path.cells()) return -1;
+    const std::int64_t j = L::owner(*p, c);
+    return j < 0 ? -1 : static_cast<std::int64_t>(p->samples[static_cast<std::size_t>(j)].id);
+  }
+  PlaneBytes bytes() const override {
+    PlaneBytes b;
+    b.index = pixels_.capacity() * sizeof(std::unique_ptr<Pixel>);
+    for (const auto& pp : pixels_) {
+      if (!pp) continue;
+      b.cells += L::cell_bytes(*pp);
+      b.samples += pp->samples.capacity() * sizeof(SampleRecord);
+      b.index += sizeof(Pixel) + L::index_bytes(*pp);
+    }
+    return b;
+  }
+  std::size_t allocated_pixels() const override {
+    std::size_t n = 0;
+    for (const auto& pp : pixels_) n += pp != nullptr;
+    return n;
+  }
+  std::string validate() const override {
+    for (int y = 0; y < config.height; ++y)
+      for (int x = 0; x < config.width; ++x) {
+        const Pixel* p = find(x, y);
+        if (!p) continue;
+        std::string e = validate_pixel(*p, x, y);
+        if (!e.empty()) return "pixel (" + std::to_string(x) + ", " + std::to_string(y) + "): " + e;
+      }
+    return {};
+  }
+
+ private:
+  std::vector<std::unique_ptr<Pixel>> pixels_;
+  std::vector<int> cand_, idx_;  // scratch, reused (a plane is edited by one thread)
+
+  SampleRecord record(const Sample& s) const {
+    SampleRecord r{};
+    r.opacity = static_cast<float>(sanitize_opacity(s.opacity));
+    r.id = s.id;
+    r.rgb[0] = quantize_channel(s.colour.r);
+    r.rgb[1] = quantize_channel(s.colour.g);
+    r.rgb[2] = quantize_channel(s.colour.b);
+    r.class_id = s.class_id;
+    r.count = 0;
+    r.slot = no_slot;
+    return r;
+  }
+
+  void check_xy(int x, int y) const {
+    if (x < 0 || y < 0 || x >= config.width || y >= config.height)
+      throw std::out_of_range("virtual plane: pixel outside the plane");
+  }
+  Pixel* find(int x, int y) const {
+    check_xy(x, y);
+    return pixels_[static_cast<std::size_t>(y) * config.width + x].get();
+  }
+  Pixel& get(int x, int y) {
+    check_xy(x, y);
+    auto& pp = pixels_[static_cast<std::size_t>(y) * config.width + x];
+    if (!pp) {
+      pp = std::make_unique<Pixel>();
+      L::init(*pp, path.cells());
+    }
+    return *pp;
+  }
+  static std::int64_t index_of(const Pixel& p, std::uint32_t id) {
+    auto it = std::lower_bound(p.samples.begin(), p.samples.end(), id,
+                               [](const SampleRecord& r, std::uint32_t v) { return r.id < v; });
+    if (it == p.samples.end() || it->id != id) return -1;
+    return it - p.samples.begin();
+  }
+  void advance_vacant_from(Pixel& p) const {
+    while (p.vacant_from < path.cells() && !L::vacant(p, path.cell(p.vacant_from))) ++p.vacant_from;
+  }
+  void recompute_log_t(Pixel& p) const {
+    double l = 0.0;
+    for (const auto& r : p.samples) l += std::log1p(-double(r.opacity));
+    p.log_t = l;
+  }
+  void erase_record(Pixel& p, std::size_t a) {
+    L::release_slot(p, a);
+    p.samples.erase(p.samples.begin() + static_cast<std::ptrdiff_t>(a));
+    L::shift_indices(p, a + 1, -1);
+  }
+
+  // Owned cells of samples [a, n) as (sample, cell), grouped by sample and
+  // in path order within a group, and the vacant cells in path order.
+  void collect(const Pixel& p, std::size_t a, std::vector<std::pair<std::size_t, int>>& owned,
+               std::vector<int>& vac) const {
+    owned.clear();
+    vac.clear();
+    for (int pos = 0; pos < path.cells(); ++pos) {
+      const int c = path.cell(pos);
+      const std::int64_t j = L::owner(p, c);
+      if (j < 0)
+        vac.push_back(c);
+      else if (static_cast<std::size_t>(j) >= a)
+        owned.emplace_back(static_cast<std::size_t>(j), c);
+    }
+    std::stable_sort(owned.begin(), owned.end(), [](const auto& u, const auto& v) { return u.first < v.first; });
+  }
+
+  // Takes `r` cells from `pool` (path order) for sample j; the rest stay.
+  std::size_t take_from(Pixel& p, std::vector<int>& pool, int r, std::size_t j) {
+    pick(config.path, true, static_cast<int>(pool.size()), r, idx_);
+    std::size_t next = 0, out = 0;
+    for (std::size_t i = 0; i < pool.size(); ++i) {
+      if (next < idx_.size() && static_cast<std::size_t>(idx_[next]) == i) {
+        L::assign(p, pool[i], j);
+        ++next;
+      } else {
+        pool[out++] = pool[i];
+      }
+    }
+    pool.resize(out);
+    p.samples[j].count = static_cast<std::uint16_t>(p.samples[j].count + next);
+    return next;
+  }
+
+  void edit_pixel(Pixel& p, int x, int y, const std::vector<std::pair<std::size_t, double>>& edits,
+                  EditStats& st) {
+    const int old_vacant = path.cells() - p.filled;
+    ++st.pixels;
+    st.samples += edits.size();
+    if (config.policy == Policy::carry) {
+      for (const auto& [j, o] : edits) p.samples[j].opacity = static_cast<float>(o);
+      rebalance_carry(p, edits.front().first, st);
+    } else {
+      for (const auto& [j, o] : edits) paper_set_opacity(p, j, static_cast<float>(o), st);
+    }
+    recompute_log_t(p);
+    finish_edit(p, x, y, old_vacant, st);
+  }
+
+  void finish_edit(Pixel& p, int x, int y, int old_vacant, EditStats& st) {
+    p.vacant_from = 0;
+    advance_vacant_from(p);
+    L::finish(p, path, x, y);
+    const int vacant = path.cells() - p.filled;
+    if (vacant > old_vacant) st.continuations.push_back({x, y, vacant});
+  }
+
+  // Carry policy: the counts of samples [a, n) become those of the edited
+  // sequence, round(N (1 - T_j)) differences. Surplus cells are released
+  // into a pool (plus vacant cells if the pixel fills up more), and the
+  // samples short of cells take from the pool front to back: freed cells
+  // flow through the samples behind, as the paper's reduction prescribes.
+  void rebalance_carry(Pixel& p, std::size_t a, EditStats& st, const std::vector<int>& preferred = {}) {
+    const int n = path.cells();
+    double l = 0.0;
+    for (std::size_t j = 0; j < a; ++j) l += std::log1p(-double(p.samples[j].opacity));
+    int prev = carry_filled(l, n);
+    std::vector<int> target(p.samples.size() - a);
+    int new_filled = prev;
+    for (std::size_t j = a; j < p.samples.size(); ++j) {
+      l += std::log1p(-double(p.samples[j].opacity));
+      const int c = carry_filled(l, n);
+      target[j - a] = c - prev;
+      prev = c;
+      new_filled = c;
+    }
+    apply_counts(p, a, target, new_filled, st, preferred);
+  }
+
+  // `preferred`: vacant cells (in path order) that the pixel fills first
+  // when it fills up, e.g. the cells of a refined sample for its B's.
+  void apply_counts(Pixel& p, std::size_t a, const std::vector<int>& target, int new_filled, EditStats& st,
+                    const std::vector<int>& preferred = {}) {
+    std::vector<std::pair<std::size_t, int>> owned;
+    std::vector<int> vac, pool, group;
+    collect(p, a, owned, vac);
+    for (std::size_t g = 0; g < owned.size();) {
+      const std::size_t j = owned[g].first;
+      group.clear();
+      for (; g < owned.size() && owned[g].first == j; ++g) group.push_back(owned[g].second);
+      const int have = static_cast<int>(group.size()), want = target[j - a];
+      if (have <= want) continue;
+      pick(config.path, false, have, have - want, idx_);
+      for (int i : idx_) {
+        const int c = group[static_cast<std::size_t>(i)];
+        L::vacate(p, c);
+        pool.push_back(c);
+      }
+      p.samples[j].count = static_cast<std::uint16_t>(want);
+      st.cells_written += idx_.size();
+    }
+    if (new_filled > p.filled) {
+      int need = new_filled - p.filled;
+      if (!preferred.empty()) {
+        pick(config.path, true, static_cast<int>(preferred.size()), need, idx_);
+        for (int i : idx_) pool.push_back(preferred[static_cast<std::size_t>(i)]);
+        need -= static_cast<int>(idx_.size());
+        if (need > 0) {
+          std::vector<char> is_pref(static_cast<std::size_t>(path.cells()), 0);
+          for (int c : preferred) is_pref[static_cast<std::size_t>(c)] = 1;
+          std::vector<int> rest;
+          for (int c : vac)
+            if (!is_pref[static_cast<std::size_t>(c)]) rest.push_back(c);
+          vac.swap(rest);
+        }
+      }
+      if (need > 0) {
+        pick(config.path, true, static_cast<int>(vac.size()), need, idx_);
+        for (int i : idx_) pool.push_back(vac[static_cast<std::size_t>(i)]);
+      }
+    }
+    std::sort(pool.begin(), pool.end(), [&](int u, int v) { return path.position(u) < path.position(v); });
+    for (std::size_t k = 0; k < target.size() && !pool.empty(); ++k) {
+      const int have = p.samples[a + k].count;
+      if (have < target[k]) st.cells_written += take_from(p, pool, target[k] - have, a + k);
+    }
+    p.filled = static_cast<std::uint16_t>(new_filled);
+  }
+
+  // The paper's tools, each on its own with its own rounding.
+  void paper_set_opacity(Pixel& p, std::size_t a, float o_new, EditStats& st) {
+    const float o_a = p.samples[a].opacity;
+    if (o_new < o_a)
+      paper_reduce(p, a, o_new, st);
+    else if (o_new > o_a)
+      paper_intensify(p, a, o_new, st);
+  }
+
+  // A keeps floor(n_A O'/O_A) of its cells; the freed ones flow through the
+  // samples behind, each taking floor(flowing * O_B) of what still flows;
+  // what is left falls vacant (the ray must be continued to fill it).
+  void paper_reduce(Pixel& p, std::size_t a, float o_new, EditStats& st) {
+    const double o_a = p.samples[a].opacity;
+    p.samples[a].opacity = o_new;
+    if (p.samples[a].count == 0) return;
+    std::vector<int> cells_a, pool;
+    for (int pos = 0; pos < path.cells(); ++pos)
+      if (L::owner(p, path.cell(pos)) == static_cast<std::int64_t>(a)) cells_a.push_back(path.cell(pos));
+    const int have = static_cast<int>(cells_a.size());
+    const int keep = o_a > 0.0 ? paper_share(have, double(o_new) / o_a) : 0;
+    pick(config.path, false, have, have - keep, idx_);
+    for (int i : idx_) {
+      const int c = cells_a[static_cast<std::size_t>(i)];
+      L::vacate(p, c);
+      pool.push_back(c);
+    }
+    p.samples[a].count = static_cast<std::uint16_t>(keep);
+    st.cells_written += pool.size();
+    p.filled = static_cast<std::uint16_t>(p.filled - pool.size());
+    if (keep == 0) L::release_slot(p, a);
+    for (std::size_t j = a + 1; j < p.samples.size() && !pool.empty(); ++j) {
+      const int t = paper_share(static_cast<int>(pool.size()), p.samples[j].opacity);
+      if (t <= 0) continue;
+      const std::size_t got = take_from(p, pool, t, j);
+      st.cells_written += got;
+      p.filled = static_cast<std::uint16_t>(p.filled + got);
+    }
+  }
+
+  void paper_intensify(Pixel& p, std::size_t a, float o_new, EditStats& st) {
+    const double q = intensify_fraction(p.samples[a].opacity, o_new);
+    p.samples[a].opacity = o_new;
+    // Every cell behind A, owned by a later sample or vacant, in path order.
+    std::vector<int> behind;
+    for (int pos = 0; pos < path.cells(); ++pos) {
+      const int c = path.cell(pos);
+      const std::int64_t j = L::owner(p, c);
+      if (j < 0 || static_cast<std::size_t>(j) > a) behind.push_back(c);
+    }
+    const int take = paper_share(static_cast<int>(behind.size()), q);
+    pick(config.path, true, static_cast<int>(behind.size()), take, idx_);
+    for (int i : idx_) {
+      const int c = behind[static_cast<std::size_t>(i)];
+      const std::int64_t j = L::owner(p, c);
+      if (j < 0) {
+        ++p.filled;
+      } else {
+        const auto ju = static_cast<std::size_t>(j);
+        if (--p.samples[ju].count == 0) L::release_slot(p, ju);
+      }
+      L::assign(p, c, a);
+      ++p.samples[a].count;
+    }
+    st.cells_written += idx_.size();
+  }
+
+  // The paper's refinement: bring A to the B's composite opacity, then B_i
+  // takes f_i of A's cells not yet given away, one after the other.
+  void paper_refine(Pixel& p, std::size_t a, std::span<const Sample> fine, EditStats& st) {
+    std::vector<double> ob;
+    for (const Sample& s : fine) ob.push_back(static_cast<float>(sanitize_opacity(s.opacity)));
+    const double o_b = composite_opacity(ob);
+    paper_set_opacity(p, a, static_cast<float>(o_b), st);
+    // A's cells, found before any B (which may share A's depth key) arrives.
+    std::vector<int> cells_a;
+    for (int pos = 0; pos < path.cells(); ++pos)
+      if (L::owner(p, path.cell(pos)) == static_cast<std::int64_t>(a)) cells_a.push_back(path.cell(pos));
+    std::vector<SampleRecord> recs;
+    for (const Sample& s : fine) recs.push_back(record(s));
+    p.samples.insert(p.samples.begin() + static_cast<std::ptrdiff_t>(a) + 1, recs.begin(), recs.end());
+    L::shift_indices(p, a + 1, static_cast<std::int64_t>(recs.size()));
+    const std::vector<double> f = refine_fractions(ob);
+    std::vector<int> rest;
+    for (std::size_t i = 0; i < recs.size(); ++i) {
+      const int m = static_cast<int>(cells_a.size());
+      const int take = i + 1 == recs.size() ? m : paper_share(m, f[i]);
+      pick(config.path, true, m, take, idx_);
+      rest.clear();
+      std::size_t next = 0;
+      for (int k = 0; k < m; ++k) {
+        if (next < idx_.size() && idx_[next] == k) {
+          L::assign(p, cells_a[static_cast<std::size_t>(k)], a + 1 + i);
+          ++next;
+        } else {
+          rest.push_back(cells_a[static_cast<std::size_t>(k)]);
+        }
+      }
+      p.samples[a + 1 + i].count = static_cast<std::uint16_t>(idx_.size());
+      st.cells_written += idx_.size();
+      cells_a.swap(rest);
+    }
+    for (int c : cells_a) {  // only when there are no B's: A's cells fall vacant
+      L::vacate(p, c);
+      --p.filled;
+    }
+    p.samples[a].count = 0;
+    erase_record(p, a);
+  }
+
+  std::string validate_pixel(const Pixel& p, int x, int y) const {
+    const int n = path.cells();
+    std::vector<int> counted(p.samples.size(), 0);
+    int filled = 0;
+    for (int c = 0; c < n; ++c) {
+      const std::int64_t j = L::owner(p, c);
+      if (j < 0) continue;
+      if (static_cast<std::size_t>(j) >= p.samples.size()) return "cell owned by an unknown sample";
+      ++counted[static_cast<std::size_t>(j)];
+      ++filled;
+    }
+    if (filled != p.filled) return "filled count differs from the owned cells";
+    if (filled > n) return "more than N cells filled";
+    double l = 0.0;
+    int prev = 0;
+    for (std::size_t j = 0; j < p.samples.size(); ++j) {
+      const SampleRecord& r = p.samples[j];
+      if (counted[j] != r.count) return "sample count differs from its cells";
+      if (j > 0 && r.id <= p.samples[j - 1].id) return "ids not increasing";
+      if (!(r.opacity >= 0.0f && r.opacity <= 1.0f)) return "opacity outside [0, 1]";
+      if (config.policy == Policy::carry) {
+        l += std::log1p(-double(r.opacity));
+        const int c = carry_filled(l, n);
+        if (r.count != c - prev) return "count differs from the carry policy's";
+        prev = c;
+      }
+    }
+    for (int pos = 0; pos < p.vacant_from; ++pos)
+      if (L::vacant(p, path.cell(pos))) return "vacant cell before vacant_from";
+    return L::validate(p, path, x, y);
+  }
+};
+
+}  // namespace
+
+VirtualPlane::VirtualPlane(const PlaneConfig& c) {
+  if (c.width <= 0 || c.height <= 0) throw std::invalid_argument("virtual plane: size must be positive");
+  if (c.rate < 2 || c.rate > 64) throw std::invalid_argument("virtual plane: rate must be in [2, 64]");
+  if (c.layout == Layout::faithful)
+    impl_ = std::make_unique<PlaneT<FaithfulLayout>>(c);
+  else
+    impl_ = std::make_unique<PlaneT<CompactLayout>>(c);
+}
+VirtualPlane::~VirtualPlane() = default;
+VirtualPlane::VirtualPlane(VirtualPlane&&) noexcept = default;
+VirtualPlane& VirtualPlane::operator=(VirtualPlane&&) noexcept = default;
+
+const PlaneConfig& VirtualPlane::config() const { return impl_->config; }
+const SearchPath& VirtualPlane::path() const { return impl_->path; }
+std::size_t VirtualPlane::fill(int x, int y, std::span<const Sample> s) { return impl_->fill(x, y, s); }
+EditStats VirtualPlane::set_opacity(int x, int y, std::uint32_t id, double o) {
+  const std::pair<std::uint32_t, double> e{id, o};
+  return impl_->set_opacities(x, y, std::span(&e, 1));
+}
+EditStats VirtualPlane::set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> e) {
+  return impl_->set_opacities(x, y, e);
+}
+EditStats VirtualPlane::reduce(int x, int y, std::uint32_t id, double o) {
+  for (const auto& r : samples(x, y))
+    if (r.id == id && double(static_cast<float>(sanitize_opacity(o))) > double(r.opacity))
+      throw std::invalid_argument("virtual plane: reduce to a higher opacity");
+  return set_opacity(x, y, id, o);
+}
+EditStats VirtualPlane::intensify(int x, int y, std::uint32_t id, double o) {
+  for (const auto& r : samples(x, y))
+    if (r.id == id && double(static_cast<float>(sanitize_opacity(o))) < double(r.opacity))
+      throw std::invalid_argument("virtual plane: intensify to a lower opacity");
+  return set_opacity(x, y, id, o);
+}
+EditStats VirtualPlane::refine(int x, int y, std::span<const Replacement> r) { return impl_->refine(x, y, r); }
+EditStats VirtualPlane::scale_opacity(const Selection& s, double f) { return impl_->scale_opacity(s, f); }
+glm::vec4 VirtualPlane::pixel(int x, int y) const { return impl_->pixel(x, y); }
+std::vector<glm::vec4> VirtualPlane::image() const {
+  std::vector<glm::vec4> img(static_cast<std::size_t>(config().width) * config().height);
+  for (int y = 0; y < config().height; ++y)
+    for (int x = 0; x < config().width; ++x) img[static_cast<std::size_t>(y) * config().width + x] = pixel(x, y);
+  return img;
+}
+bool VirtualPlane::allocated(int x, int y) const { return impl_->allocated(x, y); }
+int VirtualPlane::filled(int x, int y) const { return impl_->filled(x, y); }
+double VirtualPlane::transmittance(int x, int y) const { return std::exp(impl_->log_t(x, y)); }
+std::span<const SampleRecord> VirtualPlane::samples(int x, int y) const { return impl_->samples(x, y); }
+std::int64_t VirtualPlane::cell_owner(int x, int y, int c) const { return impl_->cell_owner(x, y, c); }
+PlaneBytes VirtualPlane::bytes() const { return impl_->bytes(); }
+std::size_t VirtualPlane::allocated_pixels() const { return impl_->allocated_pixels(); }
+std::string VirtualPlane::validate() const { return impl_->validate(); }
+
+}  // namespace vplane::engine

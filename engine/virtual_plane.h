@@ -1,0 +1,171 @@
+// The virtual plane (the paper's section "Virtual Plane"): every pixel is a
+// net of K x K cells; samples arriving front to back fill vacant cells and
+// own them, so a sample can later be reduced, intensified or refined without
+// touching the samples in front of it (section "Tools for Selective
+// Rendering", design notes section 1).
+#pragma once
+
+#include <bitset>
+#include <climits>
+#include <cstddef>
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include <glm/vec4.hpp>
+
+#include "engine/sample.h"
+#include "engine/search_path.h"
+
+namespace vplane::engine {
+
+enum class Layout : std::uint8_t {
+  faithful,  // the paper's Virtual_cell, links included (28 bytes a cell here)
+  compact,   // a 2-byte owner slot per cell plus a per-pixel slot table
+};
+enum class Policy : std::uint8_t {
+  // Default. After sample j the filled count is round(N (1 - T_j)), T_j
+  // exact: each count is within 1/2 cell at every depth, and the colour
+  // error is at most the colour's total variation along the ray over 2N.
+  carry,
+  // The paper's: each sample takes floor(vacant * O) cells on its own;
+  // samples with vacant * O < 1 get nothing (a thin fog renders empty).
+  paper,
+};
+std::string_view layout_name(Layout);
+std::string_view policy_name(Policy);
+
+struct PlaneConfig {
+  int width = 0;
+  int height = 0;
+  int rate = 8;  // K: cells per pixel side, 2..64
+  Layout layout = Layout::compact;
+  Policy policy = Policy::carry;
+  PathKind path = PathKind::bayer;
+};
+
+// The paper's cell structure, field for field (natural alignment here).
+struct VirtualCell {
+  unsigned char red, green, blue;
+  int object_num;  // depth key of the owning sample; -1 when vacant
+  unsigned char class_id;
+  int nearx, neary;  // next cell of the same owner along the path (-1: none)
+  int hindx, hindy;  // first cell of the next owner along the ray (-1: none)
+};
+
+// What a pixel keeps of each sample it received (both layouts): opacity,
+// colour, class and depth key, and how many cells the sample owns. The
+// tools need the opacities of the samples behind an edited one.
+struct SampleRecord {
+  float opacity;
+  std::uint32_t id;
+  std::uint8_t rgb[3];
+  std::uint8_t class_id;
+  std::uint16_t count;  // cells owned
+  std::uint16_t slot;   // compact layout: owner slot, 0xFFFF when none
+};
+
+// Which samples a selective edit applies to: pixels in a screen rectangle
+// (and an optional mask), samples of the given classes (none = all) whose
+// depth key lies in [id_lo, id_hi].
+struct Selection {
+  int x0 = 0, y0 = 0, x1 = INT_MAX, y1 = INT_MAX;  // [x0, x1) x [y0, y1)
+  const std::vector<std::uint8_t>* mask = nullptr;  // width*height, non-zero = in
+  std::bitset<256> classes;
+  std::uint32_t id_lo = 0, id_hi = UINT32_MAX;
+
+  bool takes_class(std::uint8_t c) const { return classes.none() || classes.test(c); }
+  bool takes_sample(const SampleRecord& r) const {
+    return r.id >= id_lo && r.id <= id_hi && takes_class(r.class_id);
+  }
+};
+
+// A pixel whose vacant cells grew: its ray must be continued from where it
+// stopped, into `vacant` cells (the reduction tool's "continue this ray").
+struct Continuation {
+  int x, y;
+  int vacant;
+};
+
+struct EditStats {
+  std::size_t pixels = 0;         // pixels that held a selected sample
+  std::size_t samples = 0;        // samples edited or refined
+  std::size_t cells_written = 0;  // cells that changed owner
+  std::vector<Continuation> continuations;
+  EditStats& operator+=(const EditStats& o);
+};
+
+// One coarse sample (by depth key) and the finer samples that replace it.
+struct Replacement {
+  std::uint32_t id;
+  std::span<const Sample> fine;
+};
+
+struct PlaneBytes {
+  std::size_t cells = 0;    // cell storage
+  std::size_t samples = 0;  // sample records
+  std::size_t index = 0;    // pixel table, slot tables, bookkeeping
+  std::size_t total() const { return cells + samples + index; }
+};
+
+class VirtualPlane {
+ public:
+  explicit VirtualPlane(const PlaneConfig& config);
+  ~VirtualPlane();
+  VirtualPlane(VirtualPlane&&) noexcept;
+  VirtualPlane& operator=(VirtualPlane&&) noexcept;
+
+  const PlaneConfig& config() const;
+  int cells_per_pixel() const { return config().rate * config().rate; }
+  const SearchPath& path() const;
+
+  // Append samples to a pixel, front to back (ids strictly increasing).
+  // Returns the cells written. A pixel gets memory on its first sample.
+  std::size_t fill(int x, int y, std::span<const Sample> samples);
+
+  // The tools on one sample (by depth key) of one pixel.
+  EditStats set_opacity(int x, int y, std::uint32_t id, double opacity);
+  EditStats reduce(int x, int y, std::uint32_t id, double opacity);     // opacity <= current
+  EditStats intensify(int x, int y, std::uint32_t id, double opacity);  // opacity >= current
+  EditStats refine(int x, int y, std::span<const Replacement> replacements);
+  // Several samples of one pixel at once, (id, opacity) front to back: one
+  // rebalance of the pixel instead of one per sample.
+  EditStats set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> edits);
+
+  // Selective edit: every selected sample gets O' = min(1, factor * O)
+  // (factor < 1 reduces, > 1 intensifies), as one call.
+  EditStats scale_opacity(const Selection& selection, double factor);
+
+  // Pixel colour = mean of the cells' colours, alpha = filled / N.
+  glm::vec4 pixel(int x, int y) const;
+  std::vector<glm::vec4> image() const;
+  bool allocated(int x, int y) const;
+  int filled(int x, int y) const;
+  // Exact transmittance of everything the pixel received, exp(sum log1p(-O)).
+  double transmittance(int x, int y) const;
+  std::span<const SampleRecord> samples(int x, int y) const;
+  // Depth key of the owner of cell c (x + K y) of a pixel, -1 when vacant.
+  std::int64_t cell_owner(int x, int y, int c) const;
+
+  PlaneBytes bytes() const;
+  std::size_t allocated_pixels() const;
+  // Every invariant of the cells (counts, owners, links, slots, and the
+  // policy's own counts); returns the first violation, empty when none.
+  std::string validate() const;
+
+  struct Impl;
+
+ private:
+  std::unique_ptr<Impl> impl_;
+};
+
+// The colour error bound of the carry policy for one ray, per channel:
+// (1 / 2N) sum_j |C_j - C_{j+1}| (C_{n+1} = 0), the largest over channels,
+// with colours as the cells hold them (8 bits).
+double carry_bound(std::span<const SampleRecord> samples, int cells);
+
+}  // namespace vplane::engine

@@ -1,0 +1,14 @@
+// The vplane subcommands. Each lives in its own cmd_*.cpp and is listed once
+// in main.cpp; each returns the process exit code.
+#pragma once
+
+#include "harness/args.h"
+
+namespace vplane::harness {
+
+int cmd_phantom(Args& args);
+int cmd_info(Args& args);
+int cmd_compress(Args& args);
+int cmd_stability(Args& args);
+
+}  // namespace vplane::harness

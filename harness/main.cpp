@@ -1,0 +1,56 @@
+// vplane: the command-line tool. Dispatches to one subcommand; bad input ends
+// in one error line on stderr and a non-zero exit, never a crash.
+#include <cstdio>
+#include <exception>
+#include <string>
+#include <vector>
+
+#include "datasets/error.h"
+#include "harness/commands.h"
+
+namespace {
+
+struct Entry {
+  const char* name;
+  const char* summary;
+  int (*run)(vplane::harness::Args&);
+};
+
+const Entry entries[] = {
+    {"phantom", "generate a seeded phantom volume (.vdb or raw)", vplane::harness::cmd_phantom},
+    {"info", "dims, spacing, value range and voxels per class of a volume", vplane::harness::cmd_info},
+    {"compress", "average pairs of voxels along one axis (the paper's preparation)",
+     vplane::harness::cmd_compress},
+    {"stability", "numerical stability report of the virtual plane's tools",
+     vplane::harness::cmd_stability},
+};
+
+int usage(std::FILE* out) {
+  std::fprintf(out, "usage: vplane COMMAND [OPTIONS]   (vplane COMMAND --help for its options)\n\n");
+  for (const auto& e : entries) std::fprintf(out, "  %-10s %s\n", e.name, e.summary);
+  return out == stdout ? 0 : 2;
+}
+
+}  // namespace
+
+int main(int argc, char** argv) {
+  if (argc < 2) return usage(stderr);
+  const std::string name = argv[1];
+  if (name == "help" || name == "--help" || name == "-h") return usage(stdout);
+  for (const auto& e : entries) {
+    if (name != e.name) continue;
+    try {
+      vplane::harness::Args args("vplane " + name, std::vector<std::string>(argv + 2, argv + argc));
+      return e.run(args);
+    } catch (const vplane::datasets::InputError& err) {
+      // what() already names the file or the subcommand.
+      std::fprintf(stderr, "vplane: error: %s\n", err.what());
+      return 2;
+    } catch (const std::exception& err) {
+      std::fprintf(stderr, "vplane %s: error: %s\n", name.c_str(), err.what());
+      return 1;
+    }
+  }
+  std::fprintf(stderr, "vplane: unknown command '%s'\n", name.c_str());
+  return usage(stderr);
+}

@@ -1,0 +1,58 @@
+project('vplane', 'cpp',
+  version : '0.1.0',
+  meson_version : '>= 1.0.1',
+  default_options : [
+    'cpp_std=c++20',
+    'warning_level=2',
+    'buildtype=release',
+    'b_ndebug=if-release',
+  ])
+
+cxx = meson.get_compiler('cpp')
+add_project_arguments(cxx.get_supported_arguments([
+  '-Wshadow', '-Wnon-virtual-dtor', '-Wno-deprecated-declarations',
+]), language : 'cpp')
+
+# ---------------------------------------------------------------------------
+# Every dependency look-up, in one place (see README "Dependencies").
+# OpenVDB 10 on Debian ships neither pkg-config nor a usable CMake config, and
+# Ceres' CMake config drops link entries under this Meson: both are found as
+# plain libraries plus their own dependencies.
+glm_dep   = dependency('glm')
+tbb_dep   = dependency('tbb')
+oiio_dep  = dependency('OpenImageIO')
+json_dep  = dependency('nlohmann_json')
+imath_dep = dependency('Imath')
+blosc_dep = dependency('blosc')
+boost_dep = dependency('boost')
+openvdb_lib = cxx.find_library('openvdb')
+openvdb_dep = declare_dependency(
+  dependencies : [openvdb_lib, tbb_dep, imath_dep, blosc_dep, boost_dep])
+eigen_dep = dependency('eigen3')
+glog_dep  = dependency('libglog')
+ceres_lib = cxx.find_library('ceres')
+ceres_dep = declare_dependency(dependencies : [ceres_lib, eigen_dep, glog_dep])
+threads_dep = dependency('threads')
+
+gtest_dep = dependency('gtest', main : true, required : get_option('tests'))
+bench_dep = dependency('benchmark', required : get_option('bench'))
+# ---------------------------------------------------------------------------
+
+top_inc = include_directories('.')
+
+subdir('datasets')
+subdir('engine')
+subdir('octree')
+subdir('harness')
+if get_option('tests').allowed() and gtest_dep.found()
+  subdir('tests')
+endif
+
+summary({
+  'tests' : gtest_dep.found(),
+  'benchmarks' : bench_dep.found(),
+  'OpenVDB' : openvdb_lib.found(),
+  'OpenImageIO' : oiio_dep.version(),
+  'Ceres' : ceres_lib.found(),
+  'TBB' : tbb_dep.version(),
+}, section : 'vplane')

@@ -1,0 +1,442 @@
+// Properties of the virtual plane and its three tools: after any sequence of
+// edits a pixel equals the exact composite of the edited sample sequence
+// within the carry policy's bound, the cells keep their invariants, and both
+// layouts give identical images.
+#include <gtest/gtest.h>
+
+#include <cmath>
+#include <limits>
+#include <random>
+#include <tuple>
+#include <vector>
+
+#include "engine/compositor.h"
+#include "engine/search_path.h"
+#include "engine/tool_math.h"
+#include "engine/virtual_plane.h"
+
+using namespace vplane::engine;
+
+namespace {
+
+// The test's own model of one ray: the edited sample sequence.
+struct Ray {
+  std::vector<Sample> s;
+};
+
+// Colours as the cells hold them (8 bits): the carry bound is stated for
+// those; 8-bit quantisation adds at most 1/510 against float colours.
+glm::dvec4 exact_of(const std::vector<Sample>& s) {
+  ExactCompositor c;
+  for (const Sample& x : s) {
+    glm::dvec3 q(quantize_channel(x.colour.r) / 255.0, quantize_channel(x.colour.g) / 255.0,
+                 quantize_channel(x.colour.b) / 255.0);
+    c.add(q, static_cast<float>(sanitize_opacity(x.opacity)));
+  }
+  return c.rgba();
+}
+
+double bound_of(const std::vector<Sample>& s, int cells) {
+  double worst = 0.0;
+  for (int ch = 0; ch < 3; ++ch) {
+    double tv = 0.0;
+    for (std::size_t j = 0; j < s.size(); ++j) {
+      const double c = quantize_channel(s[j].colour[ch]) / 255.0;
+      const double n = j + 1 < s.size() ? quantize_channel(s[j + 1].colour[ch]) / 255.0 : 0.0;
+      tv += std::abs(c - n);
+    }
+    worst = std::max(worst, tv);
+  }
+  return worst / (2.0 * cells);
+}
+
+// Largest colour error of a pixel against the model, with its alpha error
+// (bounded by 1/2N) scaled into the colour bound's units: the result is
+// within the bound iff colour <= TV/2N and alpha <= 1/2N.
+double pixel_error(const VirtualPlane& vp, int x, int y, const std::vector<Sample>& s) {
+  const glm::vec4 p = vp.pixel(x, y);
+  const glm::dvec4 e = exact_of(s);
+  const int n = vp.cells_per_pixel();
+  double err = 0.0;
+  for (int ch = 0; ch < 3; ++ch) err = std::max(err, std::abs(double(p[ch]) - e[ch]));
+  const double alpha_err = std::abs(double(p.a) - e.a);
+  EXPECT_LE(alpha_err, 1.0 / (2.0 * n) + 1e-6) << "alpha beyond 1/2N";
+  return err;
+}
+
+Sample random_sample(std::mt19937_64& rng, std::uint32_t id) {
+  std::uniform_real_distribution<float> u(0.0f, 1.0f);
+  std::uniform_int_distribution<int> kind(0, 9);
+  double o;
+  switch (kind(rng)) {
+    case 0: o = 0.0; break;
+    case 1: o = 1.0; break;
+    case 2: o = 1e-9; break;  // below float epsilon: 1 - o rounds to 1 in float
+    case 3: o = std::pow(10.0, -4.0 * u(rng)); break;
+    default: o = u(rng) * 0.6; break;
+  }
+  return Sample{glm::vec3(u(rng), u(rng), u(rng)), o, static_cast<std::uint8_t>(kind(rng) % 4),
+                id};
+}
+
+std::vector<Sample> random_ray(std::mt19937_64& rng, int n, std::uint32_t id_step = 16) {
+  std::vector<Sample> s;
+  for (int i = 0; i < n; ++i) s.push_back(random_sample(rng, static_cast<std::uint32_t>(i + 1) * id_step));
+  return s;
+}
+
+using Config = std::tuple<Layout, PathKind, int>;
+
+class PlaneProperty : public ::testing::TestWithParam<Config> {
+ protected:
+  PlaneConfig config(int w, int h, Policy pol = Policy::carry) const {
+    auto [layout, path, k] = GetParam();
+    return PlaneConfig{w, h, k, layout, pol, path};
+  }
+};
+
+}  // namespace
+
+TEST_P(PlaneProperty, FillMatchesExactWithinBound) {
+  std::mt19937_64 rng(1234);
+  const PlaneConfig cfg = config(8, 8);
+  const int n_cells = cfg.rate * cfg.rate;
+  for (int trial = 0; trial < 20; ++trial) {
+    VirtualPlane vp(cfg);
+    std::vector<Ray> rays(64);
+    for (int i = 0; i < 64; ++i) {
+      rays[i].s = random_ray(rng, 1 + static_cast<int>(rng() % 80));
+      // Fill in two batches: appending later is the same as at once.
+      const std::size_t half = rays[i].s.size() / 2;
+      vp.fill(i % 8, i / 8, std::span(rays[i].s).subspan(0, half));
+      vp.fill(i % 8, i / 8, std::span(rays[i].s).subspan(half));
+    }
+    ASSERT_EQ(vp.validate(), "");
+    for (int i = 0; i < 64; ++i)
+      ASSERT_LE(pixel_error(vp, i % 8, i / 8, rays[i].s), bound_of(rays[i].s, n_cells) + 1e-6)
+          << "trial " << trial << " pixel " << i;
+  }
+}
+
+TEST_P(PlaneProperty, RandomEditSequencesStayWithinBound) {
+  std::mt19937_64 rng(99);
+  const PlaneConfig cfg = config(4, 4);
+  const int n_cells = cfg.rate * cfg.rate;
+  std::uniform_real_distribution<double> u(0.0, 1.0);
+  for (int trial = 0; trial < 25; ++trial) {
+    VirtualPlane vp(cfg);
+    std::vector<Ray> rays(16);
+    for (int i = 0; i < 16; ++i) {
+      rays[i].s = random_ray(rng, 2 + static_cast<int>(rng() % 40), 1024);
+      vp.fill(i % 4, i / 4, rays[i].s);
+    }
+    for (int step = 0; step < 30; ++step) {
+      const int i = static_cast<int>(rng() % 16);
+      auto& s = rays[i].s;
+      const int x = i % 4, y = i / 4;
+      const std::size_t a = rng() % s.size();
+      const int tool = static_cast<int>(rng() % 5);
+      if (tool == 0) {  // reduce
+        const double o = s[a].opacity * u(rng) * (rng() % 4 == 0 ? 0.0 : 1.0);
+        vp.reduce(x, y, s[a].id, o);
+        s[a].opacity = static_cast<float>(o);
+      } else if (tool == 1) {  // intensify, up to 1
+        const double o = s[a].opacity + (1.0 - s[a].opacity) * (rng() % 4 == 0 ? 1.0 : u(rng));
+        vp.intensify(x, y, s[a].id, o);
+        s[a].opacity = static_cast<float>(o);
+      } else if (tool == 2) {  // refine into 1..4 finer samples
+        const std::uint32_t lo = a > 0 ? s[a - 1].id : 0;
+        const std::uint32_t hi = a + 1 < s.size() ? s[a + 1].id : s[a].id + 1024;
+        const int m = 1 + static_cast<int>(rng() % 4);
+        if (hi - lo <= static_cast<std::uint32_t>(m + 1)) continue;
+        std::vector<Sample> fine;
+        for (int b = 0; b < m; ++b) fine.push_back(random_sample(rng, lo + 1 + b * ((hi - lo - 1) / m)));
+        Replacement r{s[a].id, fine};
+        vp.refine(x, y, std::span(&r, 1));
+        s.erase(s.begin() + static_cast<std::ptrdiff_t>(a));
+        s.insert(s.begin() + static_cast<std::ptrdiff_t>(a), fine.begin(), fine.end());
+        if (s.empty()) continue;
+      } else {  // a selective edit over the whole plane, by class
+        Selection sel;
+        sel.classes.set(static_cast<std::size_t>(rng() % 4));
+        const double factor = tool == 3 ? u(rng) : 1.0 + 3.0 * u(rng);
+        vp.scale_opacity(sel, factor);
+        for (auto& r : rays)
+          for (auto& smp : r.s)
+            if (sel.takes_class(smp.class_id))
+              smp.opacity = static_cast<float>(std::min(1.0, factor * double(static_cast<float>(smp.opacity))));
+      }
+      ASSERT_EQ(vp.validate(), "") << "trial " << trial << " step " << step;
+      for (int k = 0; k < 16; ++k)
+        ASSERT_LE(pixel_error(vp, k % 4, k / 4, rays[k].s), bound_of(rays[k].s, n_cells) + 1e-6)
+            << "trial " << trial << " step " << step << " tool " << tool << " pixel " << k;
+    }
+  }
+}
+
+TEST_P(PlaneProperty, RefineAndRefineBackRestoresThePixel) {
+  std::mt19937_64 rng(7);
+  const PlaneConfig cfg = config(1, 1);
+  for (int trial = 0; trial < 200; ++trial) {
+    VirtualPlane vp(cfg);
+    auto s = random_ray(rng, 10, 64);
+    vp.fill(0, 0, s);
+    const glm::vec4 before = vp.pixel(0, 0);
+    const std::size_t a = rng() % s.size();
+    std::vector<Sample> fine = {random_sample(rng, s[a].id), random_sample(rng, s[a].id + 1)};
+    Replacement down{s[a].id, fine};
+    vp.refine(0, 0, std::span(&down, 1));
+    ASSERT_EQ(vp.validate(), "");
+    // Back: the first fine sample becomes A again, the second goes.
+    Sample back = s[a];
+    std::vector<Replacement> up = {{fine[0].id, std::span(&back, 1)}, {fine[1].id, {}}};
+    vp.refine(0, 0, up);
+    ASSERT_EQ(vp.validate(), "");
+    const double bound = bound_of(s, cfg.rate * cfg.rate);
+    for (int ch = 0; ch < 4; ++ch) ASSERT_NEAR(vp.pixel(0, 0)[ch], before[ch], 2 * bound + 1e-6);
+    ASSERT_LE(pixel_error(vp, 0, 0, s), bound + 1e-6);
+  }
+}
+
+TEST_P(PlaneProperty, ReduceToZeroThenIntensifyBackRestoresThePixel) {
+  std::mt19937_64 rng(11);
+  const PlaneConfig cfg = config(1, 1);
+  for (int trial = 0; trial < 200; ++trial) {
+    VirtualPlane vp(cfg);
+    auto s = random_ray(rng, 12);
+    vp.fill(0, 0, s);
+    const glm::vec4 before = vp.pixel(0, 0);
+    const std::size_t a = rng() % s.size();
+    vp.reduce(0, 0, s[a].id, 0.0);
+    vp.intensify(0, 0, s[a].id, s[a].opacity);
+    ASSERT_EQ(vp.validate(), "");
+    for (int ch = 0; ch < 4; ++ch) ASSERT_NEAR(vp.pixel(0, 0)[ch], before[ch], 1e-6);  // carry: counts are a function of the sequence
+  }
+}
+
+TEST_P(PlaneProperty, EditsLeaveCellsInFrontAndOutsideTheSelectionAlone) {
+  std::mt19937_64 rng(5);
+  const PlaneConfig cfg = config(6, 6);
+  VirtualPlane vp(cfg);
+  std::vector<std::vector<Sample>> rays(36);
+  for (int i = 0; i < 36; ++i) {
+    rays[i] = random_ray(rng, 30, 16);
+    vp.fill(i % 6, i / 6, rays[i]);
+  }
+  const int n = cfg.rate * cfg.rate;
+  std::vector<std::int64_t> before(36 * static_cast<std::size_t>(n));
+  for (int i = 0; i < 36; ++i)
+    for (int c = 0; c < n; ++c) before[static_cast<std::size_t>(i * n + c)] = vp.cell_owner(i % 6, i / 6, c);
+  Selection sel;
+  sel.x0 = 1, sel.x1 = 4, sel.y0 = 2, sel.y1 = 5;
+  sel.id_lo = 16 * 10, sel.id_hi = 16 * 20;
+  sel.classes.set(2);
+  vp.scale_opacity(sel, 0.3);
+  ASSERT_EQ(vp.validate(), "");
+  for (int i = 0; i < 36; ++i) {
+    const int x = i % 6, y = i / 6;
+    const bool inside = x >= 1 && x < 4 && y >= 2 && y < 5;
+    for (int c = 0; c < n; ++c) {
+      const std::int64_t was = before[static_cast<std::size_t>(i * n + c)];
+      const std::int64_t now = vp.cell_owner(x, y, c);
+      if (!inside) {
+        ASSERT_EQ(now, was) << "pixel outside the selection changed";
+      } else if (was >= 0 && was < 16 * 10) {
+        ASSERT_EQ(now, was) << "a cell of a sample in front of the depth range changed";
+      }
+    }
+  }
+}
+
+INSTANTIATE_TEST_SUITE_P(
+    LayoutsPathsRates, PlaneProperty,
+    ::testing::Combine(::testing::Values(Layout::faithful, Layout::compact),
+                       ::testing::Values(PathKind::scan, PathKind::bayer), ::testing::Values(2, 4, 8, 16)),
+    [](const ::testing::TestParamInfo<Config>& i) {
+      return std::string(layout_name(std::get<0>(i.param))) + "_" +
+             std::string(path_kind_name(std::get<1>(i.param))) + "_K" + std::to_string(std::get<2>(i.param));
+    });
+
+TEST(VirtualPlane, BothLayoutsGiveIdenticalImagesAndCells) {
+  for (Policy pol : {Policy::carry, Policy::paper})
+    for (PathKind path : {PathKind::scan, PathKind::bayer}) {
+      std::mt19937_64 rng_a(42), rng_b(42);
+      VirtualPlane f(PlaneConfig{5, 5, 8, Layout::faithful, pol, path});
+      VirtualPlane c(PlaneConfig{5, 5, 8, Layout::compact, pol, path});
+      std::vector<std::vector<Sample>> rays(25);
+      for (int i = 0; i < 25; ++i) {
+        rays[i] = random_ray(rng_a, 40, 64);
+        f.fill(i % 5, i / 5, rays[i]);
+        c.fill(i % 5, i / 5, rays[i]);
+      }
+      for (int step = 0; step < 40; ++step) {
+        Selection sel;
+        sel.classes.set(static_cast<std::size_t>(rng_b() % 4));
+        sel.id_lo = static_cast<std::uint32_t>(rng_b() % 1000);
+        const double factor = (rng_b() % 2) ? 0.5 : 2.5;
+        f.scale_opacity(sel, factor);
+        c.scale_opacity(sel, factor);
+        const int i = static_cast<int>(rng_b() % 25);
+        auto recs = f.samples(i % 5, i / 5);
+        if (!recs.empty()) {
+          const auto& r = recs[rng_b() % recs.size()];
+          std::vector<Sample> fine = {random_sample(rng_b, r.id), random_sample(rng_b, r.id + 1)};
+          Replacement rep{r.id, fine};
+          const auto next = &r + 1;
+          if (next == recs.data() + recs.size() || next->id > r.id + 1) {
+            f.refine(i % 5, i / 5, std::span(&rep, 1));
+            c.refine(i % 5, i / 5, std::span(&rep, 1));
+          }
+        }
+        ASSERT_EQ(f.validate(), "");
+        ASSERT_EQ(c.validate(), "");
+        for (int p = 0; p < 25; ++p) {
+          const glm::vec4 a = f.pixel(p % 5, p / 5), b = c.pixel(p % 5, p / 5);
+          for (int ch = 0; ch < 4; ++ch) ASSERT_EQ(a[ch], b[ch]) << "pixel " << p;
+          for (int cell = 0; cell < 64; ++cell)
+            ASSERT_EQ(f.cell_owner(p % 5, p / 5, cell), c.cell_owner(p % 5, p / 5, cell));
+        }
+      }
+    }
+}
+
+TEST(VirtualPlane, FogRendersWithCarryAndVanishesWithThePaperPolicy) {
+  std::vector<Sample> fog;
+  for (int i = 0; i < 1000; ++i) fog.push_back(Sample{glm::vec3(1.0f), 0.001, 0, static_cast<std::uint32_t>(i)});
+  VirtualPlane carry(PlaneConfig{1, 1, 8, Layout::compact, Policy::carry, PathKind::bayer});
+  VirtualPlane paper(PlaneConfig{1, 1, 8, Layout::compact, Policy::paper, PathKind::scan});
+  carry.fill(0, 0, fog);
+  paper.fill(0, 0, fog);
+  const double exact = 1.0 - std::pow(0.999, 1000.0);  // 0.632
+  EXPECT_NEAR(carry.pixel(0, 0).a, exact, 1.0 / 128 + 1e-6);
+  EXPECT_NEAR(carry.pixel(0, 0).a, 40.0 / 64.0, 1e-7);
+  EXPECT_EQ(paper.pixel(0, 0).a, 0.0f);
+}
+
+TEST(VirtualPlane, StiffAndExtremeCases) {
+  const double nan = std::numeric_limits<double>::quiet_NaN();
+  for (int k : {2, 64})
+    for (Layout lay : {Layout::faithful, Layout::compact}) {
+      VirtualPlane vp(PlaneConfig{3, 1, k, lay, Policy::carry, PathKind::bayer});
+      // Pixel 0: an opaque sample, then more (already full).
+      std::vector<Sample> s = {{glm::vec3(1, 0, 0), 1.0, 0, 1}, {glm::vec3(0, 1, 0), 0.5, 0, 2}};
+      vp.fill(0, 0, s);
+      EXPECT_EQ(vp.filled(0, 0), k * k);
+      EXPECT_EQ(vp.pixel(0, 0), glm::vec4(1, 0, 0, 1));
+      vp.intensify(0, 0, 1, 1.0);  // O' = O_A: no-op
+      vp.reduce(0, 0, 1, 0.0);     // the second sample takes over
+      EXPECT_NEAR(vp.pixel(0, 0).g, 0.5, 1.0 / (2 * k * k) + 1e-6);
+      // Pixel 1: NaN, Inf and negative opacities are sanitised; zero opacity owns nothing.
+      std::vector<Sample> bad = {{glm::vec3(1), nan, 0, 1}, {glm::vec3(1), -3.0, 0, 2},
+                                 {glm::vec3(1), 0.0, 0, 3}, {glm::vec3(1), std::numeric_limits<double>::infinity(), 0, 4}};
+      vp.fill(1, 0, bad);
+      const glm::vec4 p = vp.pixel(1, 0);
+      for (int ch = 0; ch < 4; ++ch) EXPECT_TRUE(std::isfinite(p[ch]));
+      EXPECT_EQ(p.a, 1.0f);
+      // Pixel 2 stays empty and unallocated.
+      EXPECT_FALSE(vp.allocated(2, 0));
+      EXPECT_EQ(vp.pixel(2, 0), glm::vec4(0.0f));
+      EXPECT_EQ(vp.allocated_pixels(), 2u);
+      EXPECT_EQ(vp.validate(), "");
+    }
+}
+
+TEST(VirtualPlane, ChainOfAHundredThousandTinySamples) {
+  std::vector<Sample> s;
+  for (int i = 0; i < 100000; ++i) s.push_back(Sample{glm::vec3(0.5f), 2e-5, 0, static_cast<std::uint32_t>(i)});
+  for (Layout lay : {Layout::faithful, Layout::compact}) {
+    VirtualPlane vp(PlaneConfig{1, 1, 64, lay, Policy::carry, PathKind::bayer});
+    vp.fill(0, 0, s);
+    const double exact_a = -std::expm1(100000 * std::log1p(-double(2e-5f)));
+    EXPECT_NEAR(vp.pixel(0, 0).a, exact_a, 1.0 / (2 * 4096) + 1e-6);
+    vp.reduce(0, 0, 50000, 0.0);
+    vp.intensify(0, 0, 99999, 1.0);
+    EXPECT_EQ(vp.validate(), "");
+    EXPECT_EQ(vp.pixel(0, 0).a, 1.0f);
+  }
+}
+
+TEST(VirtualPlane, ReductionReportsTheRaysToContinue) {
+  VirtualPlane vp(PlaneConfig{2, 1, 8, Layout::compact, Policy::carry, PathKind::bayer});
+  std::vector<Sample> s = {{glm::vec3(1), 1.0, 3, 10}};
+  vp.fill(0, 0, s);
+  vp.fill(1, 0, s);
+  Selection sel;
+  sel.x1 = 1;
+  sel.classes.set(3);
+  EditStats st = vp.scale_opacity(sel, 0.25);
+  ASSERT_EQ(st.continuations.size(), 1u);
+  EXPECT_EQ(st.continuations[0].x, 0);
+  EXPECT_EQ(st.continuations[0].vacant, 48);
+  EXPECT_EQ(st.cells_written, 48u);
+  EXPECT_EQ(vp.filled(1, 0), 64);
+  // Continuing the ray fills what was freed, as one longer sequence.
+  std::vector<Sample> more = {{glm::vec3(0.5f), 1.0, 1, 20}};
+  vp.fill(0, 0, more);
+  EXPECT_EQ(vp.filled(0, 0), 64);
+  EXPECT_NEAR(vp.pixel(0, 0).r, 0.25 + 0.75 * 128.0 / 255.0, 1e-6);
+}
+
+TEST(SearchPath, IsAPermutation) {
+  for (PathKind kind : {PathKind::scan, PathKind::bayer})
+    for (int k = 2; k <= 64; ++k) {
+      SearchPath p(k, kind);
+      std::vector<int> seen(static_cast<std::size_t>(k * k), 0);
+      for (int i = 0; i < k * k; ++i) ++seen[p.cell(i)];
+      for (int i = 0; i < k * k; ++i) ASSERT_EQ(seen[static_cast<std::size_t>(i)], 1);
+      for (int i = 0; i < k * k; ++i) ASSERT_EQ(p.position(p.cell(i)), i);
+    }
+}
+
+TEST(SearchPath, AnyBayerRunSpreadsEvenlyOverFrames) {
+  // A run of m consecutive positions puts floor(m/F) or ceil(m/F) cells in
+  // each of the F frames of (K/2^l)^2 cells, for F = 4^l.
+  for (int k : {4, 8, 16, 32}) {
+    SearchPath p(k, PathKind::bayer);
+    for (int frame = k / 2; frame >= 2; frame /= 2) {
+      const int per = k / frame, frames = per * per;
+      for (int start = 0; start < k * k; start += 3)
+        for (int m = 1; start + m <= k * k; m += 5) {
+          std::vector<int> cnt(static_cast<std::size_t>(frames), 0);
+          for (int i = start; i < start + m; ++i) {
+            const int c = p.cell(i);
+            ++cnt[static_cast<std::size_t>((c / k) / frame * per + (c % k) / frame)];
+          }
+          for (int v : cnt) ASSERT_TRUE(v == m / frames || v == (m + frames - 1) / frames)
+              << "K " << k << " frame " << frame << " start " << start << " m " << m;
+        }
+    }
+  }
+}
+
+TEST(VirtualPlane, FaithfulCellIsThePapersStructure) {
+  // 3 chars, int, char, 4 ints with natural alignment on this machine.
+  EXPECT_EQ(sizeof(VirtualCell), 28u);
+  EXPECT_EQ(sizeof(SampleRecord), 16u);
+}
+
+TEST(VirtualPlane, BytesCountOnlyCoveredPixels) {
+  VirtualPlane c(PlaneConfig{100, 100, 8, Layout::compact, Policy::carry, PathKind::bayer});
+  VirtualPlane f(PlaneConfig{100, 100, 8, Layout::faithful, Policy::carry, PathKind::bayer});
+  std::vector<Sample> s = {{glm::vec3(1), 0.5, 0, 1}};
+  c.fill(3, 4, s);
+  f.fill(3, 4, s);
+  EXPECT_EQ(c.bytes().cells, 64u * 2u);
+  EXPECT_EQ(f.bytes().cells, 64u * 28u);
+  EXPECT_EQ(c.allocated_pixels(), 1u);
+}
+
+TEST(VirtualPlane, PaperPolicyToolsKeepCellInvariants) {
+  std::mt19937_64 rng(3);
+  for (PathKind path : {PathKind::scan, PathKind::bayer}) {
+    VirtualPlane vp(PlaneConfig{4, 4, 8, Layout::faithful, Policy::paper, path});
+    for (int i = 0; i < 16; ++i) vp.fill(i % 4, i / 4, random_ray(rng, 30, 64));
+    for (int step = 0; step < 200; ++step) {
+      Selection sel;
+      sel.classes.set(static_cast<std::size_t>(rng() % 4));
+      vp.scale_opacity(sel, (rng() % 2) ? 0.3 : 3.0);
+      ASSERT_EQ(vp.validate(), "");
+      for (int i = 0; i < 16; ++i) ASSERT_LE(vp.filled(i % 4, i / 4), 64);
+    }
+  }
+}
