@@ -20,3 +20,10 @@ endforeach
 test('cli', find_program('test_cli.sh'), args : [vplane_exe.full_path()],
   suite : 'cli', timeout : 600, depends : vplane_exe,
   workdir : meson.current_build_dir())
+
+# Microbenchmarks (-Dbench=enabled; run with `meson test -C build --benchmark`).
+if bench_dep.found()
+  bench_vp = executable('bench_virtual_plane', files('bench/bench_virtual_plane.cpp'),
+    include_directories : top_inc, dependencies : [engine_dep, bench_dep])
+  benchmark('virtual_plane', bench_vp, timeout : 1800)
+endif
