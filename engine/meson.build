@@ -3,6 +3,7 @@ engine_sources = files(
   'search_path.cpp',
   'tool_math.cpp',
   'virtual_plane.cpp',
+  'axis_caster.cpp',
 )
 engine_lib = static_library('vplane_engine', engine_sources,
   include_directories : top_inc,

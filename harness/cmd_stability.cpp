@@ -240,7 +240,24 @@ int cmd_stability(Args& args) {
                   carry_ratio, paper_worst, paper_over, paper_runs);
     md << buf;
   }
-  md << "\nCarry policy runs over its bound: " << carry_over << ". NaN or Inf in any pixel: " << nans << ".\n";
+  md << "\nCarry policy runs over its bound: " << carry_over << ". NaN or Inf in any pixel: " << nans << ".\n\n";
+  // Where the paper's policy fails, in words, with its worst run per case.
+  md << "Where the paper's policy fails (its worst run per case, pixel against exact):\n\n";
+  for (const Case& c : all) {
+    const Row* worst = nullptr;
+    for (const Row& r : rows)
+      if (r.case_name == c.name && r.policy == "paper" && r.error > r.bound + 1e-6 &&
+          (!worst || r.error > worst->error))
+        worst = &r;
+    if (!worst) continue;
+    std::snprintf(buf, sizeof buf, "* `%s`: off by %.4f (bound %.4f) after `%s` at K = %d.\n", c.name.c_str(),
+                  worst->error, worst->bound, worst->tool.c_str(), worst->k);
+    md << buf;
+  }
+  md << "\nA sample whose share vacant * O is below one cell gets nothing under the paper's policy,\n"
+        "so thin media vanish (fog, long chains) and each sample's truncation accumulates\n"
+        "along the ray (slabs, saturating); the carry policy keeps every count within half a\n"
+        "cell of the exact one at every depth.\n";
   datasets::write_file_atomically(dir + "/stability.md", [&](std::ostream& o) { o << md.str(); });
   std::printf("stability: %zu rows, carry over bound: %d, nan: %d -> %s/stability.csv\n", rows.size(), carry_over,
               nans, dir.c_str());

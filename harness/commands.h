@@ -10,5 +10,6 @@ int cmd_phantom(Args& args);
 int cmd_info(Args& args);
 int cmd_compress(Args& args);
 int cmd_stability(Args& args);
+int cmd_render(Args& args);
 
 }  // namespace vplane::harness

@@ -21,6 +21,8 @@ const Entry entries[] = {
     {"info", "dims, spacing, value range and voxels per class of a volume", vplane::harness::cmd_info},
     {"compress", "average pairs of voxels along one axis (the paper's preparation)",
      vplane::harness::cmd_compress},
+    {"render", "shaded parallel ray cast, exact or on the virtual plane, to an image",
+     vplane::harness::cmd_render},
     {"stability", "numerical stability report of the virtual plane's tools",
      vplane::harness::cmd_stability},
 };

@@ -5,6 +5,8 @@ harness_sources = files(
   'cmd_info.cpp',
   'cmd_compress.cpp',
   'cmd_stability.cpp',
+  'cmd_render.cpp',
+  'image_io.cpp',
 )
 vplane_exe = executable('vplane', harness_sources,
   include_directories : top_inc,

@@ -200,5 +200,16 @@ bad "compress unknown format" bad.png compress --axis z sloth.vdb --out bad.png
 bad "compress missing directory" no/dir/bad.vdb compress --axis z sloth.vdb --out no/dir/bad.vdb
 bad "compress --grid on raw" sheet.raw compress --axis z sheet.raw --out bad.raw --grid density
 
+# render: a picture out, and its bad input.
+ok "render" render sloth.vdb --method vp --out render.png --error render_err.png
+expect_stdout "render reports the plane's error" "rmse"
+if [ -s render.png ] && [ -s render_err.png ]; then passed=$((passed + 1)); else fail "render: no image written"; fi
+rm -f render.png render_err.png
+bad "render missing input" missing.vdb render missing.vdb --out bad.png
+bad "render bad --rate" "--rate" render sloth.vdb --rate 65 --out bad.png
+bad "render bad --method" "--method" render sloth.vdb --method magic --out bad.png
+bad "render unknown image format" bad.xyz render sloth.vdb --out bad.xyz
+bad "render missing directory" no/dir/bad.png render sloth.vdb --out no/dir/bad.png
+
 echo "$passed passed, $failures failed"
 [ "$failures" -eq 0 ]

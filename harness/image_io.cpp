@@ -1,0 +1,61 @@
+// OpenImageIO output and image differences.
+#include "harness/image_io.h"
+
+#include <algorithm>
+#include <cmath>
+#include <memory>
+
+#include <OpenImageIO/imageio.h>
+#include <glm/common.hpp>
+
+#include "datasets/atomic_file.h"
+#include "datasets/error.h"
+
+namespace vplane::harness {
+
+void write_image(const std::string& path, int width, int height, const std::vector<glm::vec4>& rgba) {
+  std::vector<float> px(static_cast<std::size_t>(width) * height * 4);
+  for (std::size_t i = 0; i < rgba.size() && i * 4 < px.size(); ++i)
+    for (int c = 0; c < 4; ++c) {
+      const float v = rgba[i][c];
+      px[i * 4 + static_cast<std::size_t>(c)] = std::isfinite(v) ? std::clamp(v, 0.0f, 1.0f) : 0.0f;
+    }
+  // The format comes from the final name; the bytes go to the temporary.
+  auto out = OIIO::ImageOutput::create(path);
+  if (!out) throw datasets::InputError(path, "no image format for this file name");
+  datasets::write_path_atomically(path, [&](const std::string& temp) {
+    OIIO::ImageSpec spec(width, height, 4, OIIO::TypeDesc::UINT8);
+    spec.attribute("Software", "vplane");
+    if (!out->open(temp, spec)) throw datasets::InputError(path, "cannot write: " + out->geterror());
+    if (!out->write_image(OIIO::TypeDesc::FLOAT, px.data()))
+      throw datasets::InputError(path, "cannot write: " + out->geterror());
+    out->close();
+  });
+}
+
+ImageError image_error(const std::vector<glm::vec4>& a, const std::vector<glm::vec4>& b) {
+  ImageError e;
+  const std::size_t n = std::min(a.size(), b.size());
+  double sum = 0.0;
+  for (std::size_t i = 0; i < n; ++i)
+    for (int c = 0; c < 4; ++c) {
+      const double d = double(a[i][c]) - double(b[i][c]);
+      sum += d * d;
+      e.max_abs = std::max(e.max_abs, std::abs(d));
+    }
+  e.rmse = n ? std::sqrt(sum / double(4 * n)) : 0.0;
+  return e;
+}
+
+std::vector<glm::vec4> error_image(const std::vector<glm::vec4>& a, const std::vector<glm::vec4>& b, float gain) {
+  std::vector<glm::vec4> r(std::min(a.size(), b.size()));
+  for (std::size_t i = 0; i < r.size(); ++i) {
+    glm::vec4 d = glm::abs(a[i] - b[i]) * gain;
+    d = glm::clamp(d, glm::vec4(0.0f), glm::vec4(1.0f));
+    d.a = 1.0f;
+    r[i] = d;
+  }
+  return r;
+}
+
+}  // namespace vplane::harness

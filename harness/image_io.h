@@ -1,0 +1,24 @@
+// Images out of the harness: RGBA float pixels written with OpenImageIO
+// (format from the file name), atomically; and the error between two images.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <glm/vec4.hpp>
+
+namespace vplane::harness {
+
+// Row 0 is the top of the written image. Non-finite values are written as 0.
+void write_image(const std::string& path, int width, int height, const std::vector<glm::vec4>& rgba);
+
+struct ImageError {
+  double rmse = 0.0;     // over all RGBA channels
+  double max_abs = 0.0;  // largest channel difference
+};
+ImageError image_error(const std::vector<glm::vec4>& a, const std::vector<glm::vec4>& b);
+
+// |a - b| per channel, scaled by `gain` and clamped, alpha 1: to look at.
+std::vector<glm::vec4> error_image(const std::vector<glm::vec4>& a, const std::vector<glm::vec4>& b, float gain);
+
+}  // namespace vplane::harness
