@@ -24,10 +24,13 @@ class ExactCompositor {
   // opacities keeps its digits (1 - O_acc alone would round them away).
   void add(const glm::dvec3& colour, double opacity) {
     const double o = sanitize_opacity(opacity);
-    colour_ += (transmittance_ * o) * colour;
+    ++count_;
+    if (o == 0.0) return;
+    const glm::dvec3 c(std::isfinite(colour.r) ? colour.r : 0.0, std::isfinite(colour.g) ? colour.g : 0.0,
+                       std::isfinite(colour.b) ? colour.b : 0.0);  // no NaN reaches a pixel
+    colour_ += (transmittance_ * o) * c;
     log_t_ += std::log1p(-o);
     transmittance_ = std::exp(log_t_);
-    ++count_;
   }
   void add(const Sample& s) { add(glm::dvec3(s.colour), s.opacity); }
 

@@ -14,7 +14,8 @@ struct Sample {
   double opacity = 0.0;     // for this sample's spacing, in [0, 1]
   std::uint8_t class_id = 0;
   // Depth key (the paper's object_num): strictly increasing front to back
-  // along one ray. Renderers derive it from the sample's position.
+  // along one ray, at most 2^31 - 1 (the paper's cell keeps it in an int).
+  // Renderers derive it from the sample's position.
   std::uint32_t id = 0;
 };
 

@@ -42,6 +42,8 @@ namespace {
 
 constexpr std::uint16_t no_slot = 0xFFFF;
 constexpr std::uint32_t no_sample = UINT32_MAX;
+// The faithful cell stores the depth key in the paper's int object_num.
+constexpr std::uint32_t max_sample_id = INT32_MAX;
 
 // What both layouts keep per pixel besides their cells.
 struct PixelBase {
@@ -287,12 +289,21 @@ class PlaneT final : public VirtualPlane::Impl {
 
   std::size_t fill(int x, int y, std::span<const Sample> in) override {
     if (in.empty()) return 0;
+    // Check the whole batch before touching the pixel: a bad batch changes nothing.
+    {
+      const Pixel* q = find(x, y);
+      std::int64_t last = q && !q->samples.empty() ? std::int64_t(q->samples.back().id) : -1;
+      for (const Sample& s : in) {
+        if (std::int64_t(s.id) <= last)
+          throw std::invalid_argument("virtual plane: sample ids must increase front to back");
+        if (s.id > max_sample_id) throw std::invalid_argument("virtual plane: sample id above 2^31 - 1");
+        last = s.id;
+      }
+    }
     Pixel& p = get(x, y);
     std::size_t written = 0;
     const int n = path.cells();
     for (const Sample& s : in) {
-      if (!p.samples.empty() && s.id <= p.samples.back().id)
-        throw std::invalid_argument("virtual plane: sample ids must increase front to back");
       p.samples.push_back(record(s));
       const double o = p.samples.back().opacity;
       p.log_t += std::log1p(-o);
@@ -387,6 +398,24 @@ class PlaneT final : public VirtualPlane::Impl {
       if (!where.empty() && ju <= where.back())
         throw std::invalid_argument("virtual plane: refine: replacements must be front to back");
       where.push_back(ju);
+    }
+    // The merged sequence must still be strictly increasing (adjacent
+    // replacements must not interleave) and within the id range.
+    {
+      std::int64_t last = -1;
+      std::size_t k = 0;
+      for (std::size_t j = 0; j < p.samples.size(); ++j) {
+        if (k < where.size() && where[k] == j) {
+          for (const Sample& s : reps[k].fine) {
+            if (std::int64_t(s.id) <= last || s.id > max_sample_id)
+              throw std::invalid_argument("virtual plane: refine: fine ids must lie between the neighbours");
+            last = s.id;
+          }
+          ++k;
+        } else {
+          last = p.samples[j].id;
+        }
+      }
     }
     ++st.pixels;
     // Back to front, so earlier indices stay valid; one rebalance after all.

@@ -440,3 +440,23 @@ TEST(VirtualPlane, PaperPolicyToolsKeepCellInvariants) {
     }
   }
 }
+
+TEST(VirtualPlane, BadIdsChangeNothing) {
+  for (Layout lay : {Layout::faithful, Layout::compact}) {
+    VirtualPlane vp(PlaneConfig{1, 1, 8, lay, Policy::carry, PathKind::bayer});
+    std::vector<Sample> s = {{glm::vec3(1), 0.3, 0, 10}, {glm::vec3(1), 0.3, 0, 20}, {glm::vec3(1), 0.3, 0, 30}};
+    vp.fill(0, 0, s);
+    const glm::vec4 before = vp.pixel(0, 0);
+    std::vector<Sample> back = {{glm::vec3(1), 0.5, 0, 40}, {glm::vec3(1), 0.5, 0, 35}};
+    EXPECT_THROW(vp.fill(0, 0, back), std::invalid_argument);
+    std::vector<Sample> huge = {{glm::vec3(1), 0.5, 0, 0x80000000u}};
+    EXPECT_THROW(vp.fill(0, 0, huge), std::invalid_argument);
+    // Adjacent replacements must not interleave: 10 -> {15}, 20 -> {12}.
+    std::vector<Sample> f1 = {{glm::vec3(1), 0.2, 0, 15}}, f2 = {{glm::vec3(1), 0.2, 0, 12}};
+    std::vector<Replacement> reps = {{10, f1}, {20, f2}};
+    EXPECT_THROW(vp.refine(0, 0, reps), std::invalid_argument);
+    EXPECT_EQ(vp.samples(0, 0).size(), 3u);
+    EXPECT_EQ(vp.pixel(0, 0), before);
+    EXPECT_EQ(vp.validate(), "");
+  }
+}
