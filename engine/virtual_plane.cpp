@@ -265,6 +265,8 @@ struct VirtualPlane::Impl {
   virtual std::size_t fill(int x, int y, std::span<const Sample> s) = 0;
   virtual EditStats set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> e) = 0;
   virtual EditStats refine(int x, int y, std::span<const Replacement> r) = 0;
+  virtual EditStats insert(int x, int y, std::span<const Sample> s) = 0;
+  virtual std::unique_ptr<Impl> clone() const = 0;
   virtual EditStats scale_opacity(const Selection& sel, double factor) = 0;
   virtual glm::vec4 pixel(int x, int y) const = 0;
   virtual bool allocated(int x, int y) const = 0;
@@ -313,19 +315,19 @@ class PlaneT final : public VirtualPlane::Impl {
                                                       : paper_share(vacant, o);
       if (take <= 0) continue;
       const std::size_t j = p.samples.size() - 1;
-      cand_.clear();
+      scratch().cand.clear();
       for (int pos = p.vacant_from; pos < n; ++pos) {
         const int c = path.cell(pos);
         if (L::vacant(p, c)) {
-          cand_.push_back(c);
-          if (config.path == PathKind::bayer && static_cast<int>(cand_.size()) == take) break;
+          scratch().cand.push_back(c);
+          if (config.path == PathKind::bayer && static_cast<int>(scratch().cand.size()) == take) break;
         }
       }
-      pick(config.path, true, static_cast<int>(cand_.size()), take, idx_);
-      for (int i : idx_) L::assign(p, cand_[static_cast<std::size_t>(i)], j);
-      p.samples[j].count = static_cast<std::uint16_t>(idx_.size());
-      p.filled = static_cast<std::uint16_t>(p.filled + idx_.size());
-      written += idx_.size();
+      pick(config.path, true, static_cast<int>(scratch().cand.size()), take, scratch().idx);
+      for (int i : scratch().idx) L::assign(p, scratch().cand[static_cast<std::size_t>(i)], j);
+      p.samples[j].count = static_cast<std::uint16_t>(scratch().idx.size());
+      p.filled = static_cast<std::uint16_t>(p.filled + scratch().idx.size());
+      written += scratch().idx.size();
       advance_vacant_from(p);
     }
     L::finish(p, path, x, y);
@@ -456,6 +458,50 @@ class PlaneT final : public VirtualPlane::Impl {
     return st;
   }
 
+  EditStats insert(int x, int y, std::span<const Sample> in) override {
+    EditStats st;
+    if (in.empty()) return st;
+    {
+      const Pixel* q = find(x, y);
+      for (std::size_t i = 0; i < in.size(); ++i) {
+        if (in[i].id > max_sample_id) throw std::invalid_argument("virtual plane: sample id above 2^31 - 1");
+        if (i > 0 && in[i].id <= in[i - 1].id)
+          throw std::invalid_argument("virtual plane: insert: ids must increase front to back");
+        if (q && index_of(*q, in[i].id) >= 0)
+          throw std::invalid_argument("virtual plane: insert: the pixel already holds a sample with that id");
+      }
+    }
+    Pixel& p = get(x, y);
+    const int old_vacant = path.cells() - p.filled;
+    ++st.pixels;
+    std::size_t first = p.samples.size();
+    for (const Sample& s : in) {
+      const auto it = std::lower_bound(p.samples.begin(), p.samples.end(), s.id,
+                                       [](const SampleRecord& r, std::uint32_t v) { return r.id < v; });
+      const auto a = static_cast<std::size_t>(it - p.samples.begin());
+      L::shift_indices(p, a, 1);
+      SampleRecord r = record(s);
+      const float o = r.opacity;
+      r.opacity = 0.0f;
+      p.samples.insert(p.samples.begin() + static_cast<std::ptrdiff_t>(a), r);
+      first = std::min(first, a);
+      ++st.samples;
+      if (config.policy == Policy::paper && o > 0.0f) paper_intensify(p, a, o, st);
+      p.samples[a].opacity = o;
+    }
+    if (config.policy == Policy::carry) rebalance_carry(p, first, st);
+    recompute_log_t(p);
+    finish_edit(p, x, y, old_vacant, st);
+    return st;
+  }
+
+  std::unique_ptr<VirtualPlane::Impl> clone() const override {
+    auto c = std::make_unique<PlaneT>(config);
+    for (std::size_t i = 0; i < pixels_.size(); ++i)
+      if (pixels_[i]) c->pixels_[i] = std::make_unique<Pixel>(*pixels_[i]);
+    return c;
+  }
+
   glm::vec4 pixel(int x, int y) const override {
     const Pixel* p = find(x, y);
     if (!p) return glm::vec4(0.0f);
@@ -514,7 +560,15 @@ class PlaneT final : public VirtualPlane::Impl {
 
  private:
   std::vector<std::unique_ptr<Pixel>> pixels_;
-  std::vector<int> cand_, idx_;  // scratch, reused (a plane is edited by one thread)
+  // Scratch, reused; per thread, so that distinct pixels can be filled and
+  // edited concurrently (a pixel touches nothing but its own memory).
+  struct Scratch {
+    std::vector<int> cand, idx;
+  };
+  static Scratch& scratch() {
+    thread_local Scratch s;
+    return s;
+  }
 
   SampleRecord record(const Sample& s) const {
     SampleRecord r{};
@@ -585,10 +639,10 @@ class PlaneT final : public VirtualPlane::Impl {
 
   // Takes `r` cells from `pool` (path order) for sample j; the rest stay.
   std::size_t take_from(Pixel& p, std::vector<int>& pool, int r, std::size_t j) {
-    pick(config.path, true, static_cast<int>(pool.size()), r, idx_);
+    pick(config.path, true, static_cast<int>(pool.size()), r, scratch().idx);
     std::size_t next = 0, out = 0;
     for (std::size_t i = 0; i < pool.size(); ++i) {
-      if (next < idx_.size() && static_cast<std::size_t>(idx_[next]) == i) {
+      if (next < scratch().idx.size() && static_cast<std::size_t>(scratch().idx[next]) == i) {
         L::assign(p, pool[i], j);
         ++next;
       } else {
@@ -658,21 +712,21 @@ class PlaneT final : public VirtualPlane::Impl {
       for (; g < owned.size() && owned[g].first == j; ++g) group.push_back(owned[g].second);
       const int have = static_cast<int>(group.size()), want = target[j - a];
       if (have <= want) continue;
-      pick(config.path, false, have, have - want, idx_);
-      for (int i : idx_) {
+      pick(config.path, false, have, have - want, scratch().idx);
+      for (int i : scratch().idx) {
         const int c = group[static_cast<std::size_t>(i)];
         L::vacate(p, c);
         pool.push_back(c);
       }
       p.samples[j].count = static_cast<std::uint16_t>(want);
-      st.cells_written += idx_.size();
+      st.cells_written += scratch().idx.size();
     }
     if (new_filled > p.filled) {
       int need = new_filled - p.filled;
       if (!preferred.empty()) {
-        pick(config.path, true, static_cast<int>(preferred.size()), need, idx_);
-        for (int i : idx_) pool.push_back(preferred[static_cast<std::size_t>(i)]);
-        need -= static_cast<int>(idx_.size());
+        pick(config.path, true, static_cast<int>(preferred.size()), need, scratch().idx);
+        for (int i : scratch().idx) pool.push_back(preferred[static_cast<std::size_t>(i)]);
+        need -= static_cast<int>(scratch().idx.size());
         if (need > 0) {
           std::vector<char> is_pref(static_cast<std::size_t>(path.cells()), 0);
           for (int c : preferred) is_pref[static_cast<std::size_t>(c)] = 1;
@@ -683,8 +737,8 @@ class PlaneT final : public VirtualPlane::Impl {
         }
       }
       if (need > 0) {
-        pick(config.path, true, static_cast<int>(vac.size()), need, idx_);
-        for (int i : idx_) pool.push_back(vac[static_cast<std::size_t>(i)]);
+        pick(config.path, true, static_cast<int>(vac.size()), need, scratch().idx);
+        for (int i : scratch().idx) pool.push_back(vac[static_cast<std::size_t>(i)]);
       }
     }
     std::sort(pool.begin(), pool.end(), [&](int u, int v) { return path.position(u) < path.position(v); });
@@ -716,8 +770,8 @@ class PlaneT final : public VirtualPlane::Impl {
       if (L::owner(p, path.cell(pos)) == static_cast<std::int64_t>(a)) cells_a.push_back(path.cell(pos));
     const int have = static_cast<int>(cells_a.size());
     const int keep = o_a > 0.0 ? paper_share(have, double(o_new) / o_a) : 0;
-    pick(config.path, false, have, have - keep, idx_);
-    for (int i : idx_) {
+    pick(config.path, false, have, have - keep, scratch().idx);
+    for (int i : scratch().idx) {
       const int c = cells_a[static_cast<std::size_t>(i)];
       L::vacate(p, c);
       pool.push_back(c);
@@ -746,8 +800,8 @@ class PlaneT final : public VirtualPlane::Impl {
       if (j < 0 || static_cast<std::size_t>(j) > a) behind.push_back(c);
     }
     const int take = paper_share(static_cast<int>(behind.size()), q);
-    pick(config.path, true, static_cast<int>(behind.size()), take, idx_);
-    for (int i : idx_) {
+    pick(config.path, true, static_cast<int>(behind.size()), take, scratch().idx);
+    for (int i : scratch().idx) {
       const int c = behind[static_cast<std::size_t>(i)];
       const std::int64_t j = L::owner(p, c);
       if (j < 0) {
@@ -759,7 +813,7 @@ class PlaneT final : public VirtualPlane::Impl {
       L::assign(p, c, a);
       ++p.samples[a].count;
     }
-    st.cells_written += idx_.size();
+    st.cells_written += scratch().idx.size();
   }
 
   // The paper's refinement: bring A to the B's composite opacity, then B_i
@@ -782,19 +836,19 @@ class PlaneT final : public VirtualPlane::Impl {
     for (std::size_t i = 0; i < recs.size(); ++i) {
       const int m = static_cast<int>(cells_a.size());
       const int take = i + 1 == recs.size() ? m : paper_share(m, f[i]);
-      pick(config.path, true, m, take, idx_);
+      pick(config.path, true, m, take, scratch().idx);
       rest.clear();
       std::size_t next = 0;
       for (int k = 0; k < m; ++k) {
-        if (next < idx_.size() && idx_[next] == k) {
+        if (next < scratch().idx.size() && scratch().idx[next] == k) {
           L::assign(p, cells_a[static_cast<std::size_t>(k)], a + 1 + i);
           ++next;
         } else {
           rest.push_back(cells_a[static_cast<std::size_t>(k)]);
         }
       }
-      p.samples[a + 1 + i].count = static_cast<std::uint16_t>(idx_.size());
-      st.cells_written += idx_.size();
+      p.samples[a + 1 + i].count = static_cast<std::uint16_t>(scratch().idx.size());
+      st.cells_written += scratch().idx.size();
       cells_a.swap(rest);
     }
     for (int c : cells_a) {  // only when there are no B's: A's cells fall vacant
@@ -848,6 +902,7 @@ VirtualPlane::VirtualPlane(const PlaneConfig& c) {
   else
     impl_ = std::make_unique<PlaneT<CompactLayout>>(c);
 }
+VirtualPlane::VirtualPlane(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 VirtualPlane::~VirtualPlane() = default;
 VirtualPlane::VirtualPlane(VirtualPlane&&) noexcept = default;
 VirtualPlane& VirtualPlane::operator=(VirtualPlane&&) noexcept = default;
@@ -886,6 +941,12 @@ std::vector<glm::vec4> VirtualPlane::image() const {
 bool VirtualPlane::allocated(int x, int y) const { return impl_->allocated(x, y); }
 int VirtualPlane::filled(int x, int y) const { return impl_->filled(x, y); }
 double VirtualPlane::transmittance(int x, int y) const { return std::exp(impl_->log_t(x, y)); }
+double VirtualPlane::log_transmittance(int x, int y) const { return impl_->log_t(x, y); }
+EditStats VirtualPlane::insert(int x, int y, std::span<const Sample> s) { return impl_->insert(x, y, s); }
+VirtualPlane VirtualPlane::clone() const {
+  VirtualPlane v(impl_->clone());
+  return v;
+}
 std::span<const SampleRecord> VirtualPlane::samples(int x, int y) const { return impl_->samples(x, y); }
 std::int64_t VirtualPlane::cell_owner(int x, int y, int c) const { return impl_->cell_owner(x, y, c); }
 PlaneBytes VirtualPlane::bytes() const { return impl_->bytes(); }

@@ -119,6 +119,9 @@ class VirtualPlane {
   VirtualPlane(VirtualPlane&&) noexcept;
   VirtualPlane& operator=(VirtualPlane&&) noexcept;
 
+  // A deep copy (for timing an edit repeatedly from the same state).
+  VirtualPlane clone() const;
+
   const PlaneConfig& config() const;
   int cells_per_pixel() const { return config().rate * config().rate; }
   const SearchPath& path() const;
@@ -132,6 +135,11 @@ class VirtualPlane {
   EditStats reduce(int x, int y, std::uint32_t id, double opacity);     // opacity <= current
   EditStats intensify(int x, int y, std::uint32_t id, double opacity);  // opacity >= current
   EditStats refine(int x, int y, std::span<const Replacement> replacements);
+  // Samples at depth keys the pixel does not hold yet, placed between the
+  // ones it holds (a refined segment whose coarse sample was transparent):
+  // each is a zero-opacity sample intensified to its opacity. Allocates the
+  // pixel if it had no samples.
+  EditStats insert(int x, int y, std::span<const Sample> samples);
   // Several samples of one pixel at once, (id, opacity) front to back: one
   // rebalance of the pixel instead of one per sample.
   EditStats set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> edits);
@@ -147,12 +155,15 @@ class VirtualPlane {
   int filled(int x, int y) const;
   // Exact transmittance of everything the pixel received, exp(sum log1p(-O)).
   double transmittance(int x, int y) const;
+  double log_transmittance(int x, int y) const;  // sum of log1p(-O)
   std::span<const SampleRecord> samples(int x, int y) const;
   // Depth key of the owner of cell c (x + K y) of a pixel, -1 when vacant.
   std::int64_t cell_owner(int x, int y, int c) const;
 
   PlaneBytes bytes() const;
   std::size_t allocated_pixels() const;
+  // Filling and editing distinct pixels from different threads is safe;
+  // whole-plane calls (scale_opacity, image, validate) are not concurrent.
   // Every invariant of the cells (counts, owners, links, slots, and the
   // policy's own counts); returns the first violation, empty when none.
   std::string validate() const;
@@ -160,6 +171,7 @@ class VirtualPlane {
   struct Impl;
 
  private:
+  explicit VirtualPlane(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };
 

@@ -1,104 +1,130 @@
-// vplane render: one shaded parallel ray cast along z, composited exactly or
-// on the virtual plane; the plane's image is always measured against the
-// exact one of the same rays.
+// vplane render: one image of a volume by one renderer, with its counters,
+// its bytes and (for approximate renderers) its error against the exact
+// image of the same scene.
 #include <chrono>
 #include <cstdio>
+#include <fstream>
+#include <sstream>
 #include <string>
+
+#include <nlohmann/json.hpp>
 
 #include "datasets/atomic_file.h"
 #include "datasets/error.h"
 #include "datasets/transfer_function.h"
 #include "datasets/volume.h"
 #include "datasets/volume_io.h"
-#include "engine/axis_caster.h"
-#include "engine/virtual_plane.h"
+#include "engine/renderer.h"
 #include "harness/commands.h"
 #include "harness/image_io.h"
+#include "harness/options.h"
+#include "harness/scene_setup.h"
 
 namespace vplane::harness {
 
-namespace {
-
-double seconds_since(std::chrono::steady_clock::time_point t0) {
-  return std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-}
-
-// Volume y grows towards the head: the image shows the head at the top.
-std::vector<glm::vec4> flip_rows(const std::vector<glm::vec4>& img, int w, int h) {
-  std::vector<glm::vec4> r(img.size());
-  for (int y = 0; y < h; ++y)
-    for (int x = 0; x < w; ++x)
-      r[static_cast<std::size_t>(h - 1 - y) * w + x] = img[static_cast<std::size_t>(y) * w + x];
-  return r;
-}
-
-}  // namespace
-
 int cmd_render(Args& args) {
-  args.accept({"tf", "grid", "method", "rate", "layout", "policy", "path", "termination", "out", "error"},
-              {"no-shading"});
+  std::vector<std::string> valued{"volume", "tf", "grid", "method", "out", "error", "stats", "compress"};
+  for (const auto& o : scene_option_names()) valued.push_back(o);
+  for (const auto& o : plane_option_names()) valued.push_back(o);
+  args.accept(valued, {"no-shading"});
   if (args.help()) {
     std::printf(
-        "usage: vplane render FILE --out IMAGE.png [--method exact|vp] [--tf TF.json] [--grid NAME]\n"
-        "                     [--rate K] [--layout compact|faithful] [--policy carry|paper]\n"
-        "                     [--path bayer|scan] [--termination T] [--no-shading] [--error ERR.png]\n\n"
-        "Parallel rays along z, one per voxel column, shaded (Blinn-Phong, headlight).\n"
-        "--method vp composites on a virtual plane of K x K cells per pixel (default K 8)\n"
-        "and reports its error against the exact composite of the same samples; --error\n"
-        "writes |vp - exact| x 16. --termination: transmittance below which a ray stops\n"
-        "(default 1e-4, 0 = never).\n");
+        "usage: vplane render [--volume] FILE --out IMAGE.png|.exr [--method exact|vp|sb|sb-array]\n"
+        "                     [--tf TF.json] [--grid NAME] [--compress AXIS[:FACTOR]]\n"
+        "                     [--camera ortho-z|ortho|persp] [--size WxH] [--view X,Y,Z] [--up X,Y,Z]\n"
+        "                     [--zoom Z] [--eye X,Y,Z] [--target X,Y,Z] [--fov DEG]\n"
+        "                     [--step S] [--termination T] [--brick B] [--no-shading]\n"
+        "                     [--rate K] [--layout compact|faithful] [--policy carry|paper] [--path bayer|scan]\n"
+        "                     [--error ERR.png] [--stats STATS.json]\n\n"
+        "Shaded ray casting (trilinear, Blinn-Phong headlight, opacity corrected for the step).\n"
+        "ortho-z: parallel rays along z, one per voxel column (the paper's set-up); ortho and\n"
+        "persp take --size (default 256x256). Eye and target are in voxel coordinates.\n"
+        "--compress z[:2] renders the volume averaged in pairs along that axis (the paper's\n"
+        "coarse image). --method vp composites on a virtual plane of K x K cells per pixel;\n"
+        "vp, sb and sb-array are measured against the exact image of the same scene, and\n"
+        "--error writes |image - exact| x 16. --termination: transmittance below which a ray\n"
+        "stops (default 1e-4, 0 = never). --stats writes the counters as JSON. EXR output is\n"
+        "linear float RGBA (premultiplied).\n");
     return 0;
   }
-  if (args.positional().size() != 1) throw datasets::InputError(args.command(), "expects one volume file");
-  const std::string file = args.positional()[0], out = args.require("out");
-  const std::string method = args.get_or("method", "exact");
-  if (method != "exact" && method != "vp") throw datasets::InputError(args.command(), "--method must be exact or vp");
-  engine::PlaneConfig pc;
-  pc.rate = static_cast<int>(args.get_int("rate", 8, 2, 64));
-  const std::string layout = args.get_or("layout", "compact"), policy = args.get_or("policy", "carry"),
-                    path = args.get_or("path", "bayer");
-  if (layout != "compact" && layout != "faithful") throw datasets::InputError(args.command(), "--layout must be compact or faithful");
-  if (policy != "carry" && policy != "paper") throw datasets::InputError(args.command(), "--policy must be carry or paper");
-  if (path != "bayer" && path != "scan") throw datasets::InputError(args.command(), "--path must be bayer or scan");
-  pc.layout = layout == "compact" ? engine::Layout::compact : engine::Layout::faithful;
-  pc.policy = policy == "carry" ? engine::Policy::carry : engine::Policy::paper;
-  pc.path = path == "bayer" ? engine::PathKind::bayer : engine::PathKind::scan;
-  engine::CastOptions co;
-  co.termination = args.get_double("termination", 1e-4, 0.0, 1.0);
-  co.shading.enabled = !args.flag("no-shading");
+  std::string file;
+  if (auto v = args.get("volume")) file = *v;
+  if (args.positional().size() == 1 && file.empty()) file = args.positional()[0];
+  if (file.empty() || args.positional().size() > (args.get("volume") ? 0u : 1u))
+    throw datasets::InputError(args.command(), "expects one volume file (--volume FILE)");
+  const std::string out = args.require("out");
+  const std::string mname = args.get_or("method", "exact");
+  const auto method = engine::method_from_name(mname);
+  if (!method) throw datasets::InputError(args.command(), "--method must be exact, vp, sb or sb-array");
+  const engine::PlaneConfig pc = plane_config_from(args);
+  const CameraSpec cam = camera_from(args);
+  const engine::SceneOptions so = scene_options_from(args);
+  std::optional<CompressSpec> compress;
+  if (auto c = args.get("compress")) compress = parse_compress(*c, args.command());
   datasets::check_output_directory(out);
   if (auto e = args.get("error")) datasets::check_output_directory(*e);
+  if (auto e = args.get("stats")) datasets::check_output_directory(*e);
 
-  const datasets::Volume vol = datasets::read_volume(file, {}, args.get_or("grid", "density"));
-  const datasets::TransferFunction tf =
+  auto vol = std::make_shared<const datasets::Volume>(datasets::read_volume(file, {}, args.get_or("grid", "density")));
+  datasets::TransferFunction tf =
       args.get("tf") ? datasets::TransferFunction::load(*args.get("tf")) : datasets::TransferFunction::sloth_default();
-  const engine::AxisCaster caster(vol, tf, co);
-  const int w = caster.width(), h = caster.height();
+  SceneSetup setup = make_scene(vol, std::move(tf), cam, compress, so, file);
+  const engine::Scene& scene = *setup.scene;
+  check_memory(scene, *method, pc, file);
+  const int w = scene.width(), h = scene.height();
 
-  engine::CastStats exact_stats;
-  auto t0 = std::chrono::steady_clock::now();
-  const std::vector<glm::vec4> exact = caster.render_exact(exact_stats);
-  const double exact_s = seconds_since(t0);
-  std::printf("exact: %dx%d pixels, %.3f s, %llu samples, %llu composited, %llu rays terminated at T < %g\n", w, h,
-              exact_s, static_cast<unsigned long long>(exact_stats.samples),
-              static_cast<unsigned long long>(exact_stats.composited),
-              static_cast<unsigned long long>(exact_stats.terminated), co.termination);
-  std::vector<glm::vec4> img = exact;
-  if (method == "vp") {
-    engine::CastStats st;
-    t0 = std::chrono::steady_clock::now();
-    const engine::VirtualPlane vp = caster.render_plane(pc, st);
-    const double vp_s = seconds_since(t0);
-    img = vp.image();
-    const ImageError err = image_error(img, exact);
-    const engine::PlaneBytes b = vp.bytes();
-    std::printf("vp (%s, %s, %s, K %d): %.3f s, rmse %.6f, max |error| %.6f, %zu pixels allocated, "
-                "bytes: cells %zu, samples %zu, index %zu\n",
-                layout.c_str(), policy.c_str(), path.c_str(), pc.rate, vp_s, err.rmse, err.max_abs,
-                vp.allocated_pixels(), b.cells, b.samples, b.index);
-    if (auto e = args.get("error")) write_image(*e, w, h, flip_rows(error_image(img, exact, 16.0f), w, h));
+  engine::RendererOptions ro;
+  ro.plane = pc;
+  auto r = engine::make_renderer(*method, scene, setup.state, ro);
+  engine::Counters counters;
+  const auto t0 = std::chrono::steady_clock::now();
+  r->render(counters);
+  const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+  const std::vector<glm::vec4> img = r->image();
+  const engine::Bytes bytes = r->bytes();
+
+  nlohmann::json stats = {{"method", mname},
+                          {"volume", file},
+                          {"camera", scene.camera().describe()},
+                          {"level", scene.level(setup.state.base).name},
+                          {"width", w},
+                          {"height", h},
+                          {"seconds", secs},
+                          {"samples", counters.samples},
+                          {"composited", counters.composited},
+                          {"skipped", counters.skipped},
+                          {"terminated", counters.terminated},
+                          {"termination", so.termination},
+                          {"cells_written", counters.cells_written},
+                          {"nodes_visited", counters.nodes_visited},
+                          {"bytes", bytes.total()}};
+  for (const auto& [name, b] : bytes.parts) stats["bytes_parts"][name] = b;
+  if (*method == engine::Method::vp) {
+    stats["rate"] = pc.rate;
+    stats["layout"] = engine::layout_name(pc.layout);
+    stats["policy"] = engine::policy_name(pc.policy);
   }
-  write_image(out, w, h, flip_rows(img, w, h));
+  std::printf("%s: %dx%d pixels (%s), %.3f s, %llu samples (%llu skipped in empty bricks), %llu rays terminated at T < %g, "
+              "bytes %s (%s)\n",
+              mname.c_str(), w, h, scene.camera().describe().c_str(), secs,
+              static_cast<unsigned long long>(counters.samples), static_cast<unsigned long long>(counters.skipped),
+              static_cast<unsigned long long>(counters.terminated), so.termination, human_bytes(double(bytes.total())).c_str(),
+              bytes.describe().c_str());
+  if (*method != engine::Method::exact) {
+    auto ex = engine::make_renderer(engine::Method::exact, scene, setup.state);
+    engine::Counters ec;
+    ex->render(ec);
+    const std::vector<glm::vec4> exact = ex->image();
+    const ImageError err = image_error(img, exact);
+    stats["rmse"] = err.rmse;
+    stats["max_abs_error"] = err.max_abs;
+    std::printf("error against exact: rmse %.6f, max |error| %.6f\n", err.rmse, err.max_abs);
+    if (auto e = args.get("error")) write_image(*e, w, h, error_image(img, exact, 16.0f));
+  }
+  stats["peak_rss"] = peak_rss_bytes();
+  write_image(out, w, h, img);
+  if (auto s = args.get("stats"))
+    datasets::write_file_atomically(*s, [&](std::ostream& o) { o << stats.dump(2) << "\n"; });
   std::printf("wrote %s\n", out.c_str());
   return 0;
 }

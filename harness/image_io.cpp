@@ -24,7 +24,9 @@ void write_image(const std::string& path, int width, int height, const std::vect
   auto out = OIIO::ImageOutput::create(path);
   if (!out) throw datasets::InputError(path, "no image format for this file name");
   datasets::write_path_atomically(path, [&](const std::string& temp) {
-    OIIO::ImageSpec spec(width, height, 4, OIIO::TypeDesc::UINT8);
+    // Float formats (EXR) get linear float RGBA; the others 8 bits.
+    const bool floats = out->supports("channelformats") || std::string(out->format_name()) == "openexr";
+    OIIO::ImageSpec spec(width, height, 4, floats ? OIIO::TypeDesc::FLOAT : OIIO::TypeDesc::UINT8);
     spec.attribute("Software", "vplane");
     if (!out->open(temp, spec)) throw datasets::InputError(path, "cannot write: " + out->geterror());
     if (!out->write_image(OIIO::TypeDesc::FLOAT, px.data()))

@@ -10,6 +10,7 @@
 namespace vplane::harness {
 
 // Row 0 is the top of the written image. Non-finite values are written as 0.
+// EXR gets linear float RGBA, other formats 8 bits per channel.
 void write_image(const std::string& path, int width, int height, const std::vector<glm::vec4>& rgba);
 
 struct ImageError {

@@ -7,7 +7,9 @@ harness_sources = files(
   'cmd_stability.cpp',
   'cmd_render.cpp',
   'image_io.cpp',
+  'options.cpp',
+  'scene_setup.cpp',
 )
 vplane_exe = executable('vplane', harness_sources,
   include_directories : top_inc,
-  dependencies : [engine_dep, octree_dep, datasets_dep, oiio_dep, ceres_dep, threads_dep])
+  dependencies : [engine_dep, octree_dep, datasets_dep, oiio_dep, ceres_dep, json_dep, threads_dep])

@@ -7,7 +7,8 @@ test_modules = {
   'transfer_function' : {'sources' : files('test_transfer_function.cpp'), 'deps' : [datasets_dep]},
   'compositor' : {'sources' : files('test_compositor.cpp'), 'deps' : [engine_dep]},
   'virtual_plane' : {'sources' : files('test_virtual_plane.cpp'), 'deps' : [engine_dep]},
-  'axis_caster' : {'sources' : files('test_axis_caster.cpp'), 'deps' : [engine_dep]},
+  'scene' : {'sources' : files('test_scene.cpp'), 'deps' : [engine_dep]},
+  'renderers' : {'sources' : files('test_renderers.cpp'), 'deps' : [engine_dep]},
 }
 foreach name, t : test_modules
   exe = executable('test_' + name, t['sources'],

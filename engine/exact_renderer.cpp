@@ -1,0 +1,53 @@
+// The exact renderer: every change re-renders the whole image from scratch
+// with the edited state, compositing in double (engine/compositor.h).
+#include <memory>
+
+#include "engine/compositor.h"
+#include "engine/renderer.h"
+
+namespace vplane::engine {
+
+namespace {
+
+class ExactRenderer final : public Renderer {
+ public:
+  ExactRenderer(const Scene& scene, const SceneState& state) : Renderer(scene, state) {}
+
+  Method method() const override { return Method::exact; }
+
+  void render(Counters& counters) override {
+    const int w = scene_.width(), h = scene_.height();
+    image_.assign(static_cast<std::size_t>(w) * h, glm::vec4(0.0f));
+    for_pixels(0, 0, w, h, counters, [&](int x, int y, Counters& c) {
+      thread_local std::vector<Sample> s;
+      s.clear();
+      scene_.walk(state_, x, y, 0, 0.0, s, c);
+      ++c.pixels;
+      image_[static_cast<std::size_t>(y) * w + x] = glm::vec4(composite(s));
+    });
+  }
+  void edit(const OpacityEdit& e, Counters& counters) override {
+    check(e);
+    state_.edits.push_back(e);
+    render(counters);
+  }
+  void refine(const Refinement& r, Counters& counters) override {
+    check(r);
+    state_.refinements.push_back(r);
+    render(counters);
+  }
+  std::vector<glm::vec4> image() const override { return image_; }
+  Bytes bytes() const override { return {{{"image", image_.capacity() * sizeof(glm::vec4)}}}; }
+  std::unique_ptr<Renderer> clone() const override { return std::make_unique<ExactRenderer>(*this); }
+
+ private:
+  std::vector<glm::vec4> image_;
+};
+
+}  // namespace
+
+std::unique_ptr<Renderer> make_exact_renderer(const Scene& scene, const SceneState& state) {
+  return std::make_unique<ExactRenderer>(scene, state);
+}
+
+}  // namespace vplane::engine

@@ -1,0 +1,103 @@
+#include "engine/renderer.h"
+
+#include <cmath>
+#include <sstream>
+#include <stdexcept>
+
+namespace vplane::engine {
+
+// Defined next to each renderer.
+std::unique_ptr<Renderer> make_exact_renderer(const Scene&, const SceneState&);
+std::unique_ptr<Renderer> make_vp_renderer(const Scene&, const SceneState&, const PlaneConfig&);
+std::unique_ptr<Renderer> make_sb_renderer(const Scene&, const SceneState&, bool array);
+
+std::string_view method_name(Method m) {
+  switch (m) {
+    case Method::exact: return "exact";
+    case Method::vp: return "vp";
+    case Method::sb: return "sb";
+    case Method::sb_array: return "sb-array";
+  }
+  return "?";
+}
+
+std::optional<Method> method_from_name(std::string_view s) {
+  for (Method m : {Method::exact, Method::vp, Method::sb, Method::sb_array})
+    if (method_name(m) == s) return m;
+  return std::nullopt;
+}
+
+std::vector<std::string_view> method_names() { return {"exact", "vp", "sb", "sb-array"}; }
+
+std::size_t Bytes::total() const {
+  std::size_t t = 0;
+  for (const auto& [name, b] : parts) t += b;
+  return t;
+}
+
+std::string Bytes::describe() const {
+  std::ostringstream s;
+  for (std::size_t i = 0; i < parts.size(); ++i) s << (i ? ", " : "") << parts[i].first << " " << parts[i].second;
+  return s.str();
+}
+
+namespace {
+
+void check_region(const Region& g, const Scene& scene, const char* what) {
+  if (g.x0 < 0 || g.y0 < 0 || g.x1 > scene.width() || g.y1 > scene.height() || g.x0 >= g.x1 || g.y0 >= g.y1)
+    throw std::invalid_argument(std::string(what) + ": the region must be a non-empty rectangle inside the " +
+                                std::to_string(scene.width()) + "x" + std::to_string(scene.height()) + " image");
+  if (g.mask && g.mask->size() != static_cast<std::size_t>(scene.width()) * scene.height())
+    throw std::invalid_argument(std::string(what) + ": the mask must have one entry per pixel");
+}
+
+}  // namespace
+
+void Renderer::check(const OpacityEdit& e) const {
+  check_region(e.region, scene_, "edit");
+  if (!(e.factor >= 0.0) || !std::isfinite(e.factor))
+    throw std::invalid_argument("edit: the opacity factor must be finite and >= 0");
+  if (e.key_lo >= e.key_hi) throw std::invalid_argument("edit: the depth range is empty");
+}
+
+void Renderer::check(const Refinement& r) const {
+  check_region(r.region, scene_, "refine");
+  if (r.level < 0 || r.level >= scene_.levels()) throw std::invalid_argument("refine: no such level");
+  if (scene_.factor(r.level) >= scene_.factor(state_.base))
+    throw std::invalid_argument("refine: the target level is not finer than the level the image started from");
+  if (r.key_lo >= r.key_hi) throw std::invalid_argument("refine: the depth range is empty");
+}
+
+void refined_segments(const Scene& scene, const SceneState& before, const Refinement& r, int x, int y,
+                      std::uint32_t end, std::vector<KeySpan>& out) {
+  out.clear();
+  if (!r.region.contains(x, y, scene.width())) return;
+  const std::uint32_t f_max = static_cast<std::uint32_t>(scene.factor(scene.levels() - 1));
+  const std::uint32_t hi = std::min(r.key_hi, end);
+  const int fr = scene.factor(r.level);
+  for (std::uint32_t j = r.key_lo - r.key_lo % f_max; j < hi;) {
+    const Scene::Segment seg = scene.segment(before, x, y, j);
+    const int f = scene.factor(seg.level);
+    if (j >= r.key_lo && f > fr) {
+      if (!out.empty() && out.back().hi == j)
+        out.back().hi = j + static_cast<std::uint32_t>(f);
+      else
+        out.push_back({j, j + static_cast<std::uint32_t>(f)});
+    }
+    j += static_cast<std::uint32_t>(f);
+  }
+}
+
+std::unique_ptr<Renderer> make_renderer(Method m, const Scene& scene, const SceneState& state,
+                                        const RendererOptions& options) {
+  if (state.base < 0 || state.base >= scene.levels()) throw std::invalid_argument("renderer: no such base level");
+  switch (m) {
+    case Method::exact: return make_exact_renderer(scene, state);
+    case Method::vp: return make_vp_renderer(scene, state, options.plane);
+    case Method::sb: return make_sb_renderer(scene, state, false);
+    case Method::sb_array: return make_sb_renderer(scene, state, true);
+  }
+  throw std::invalid_argument("renderer: unknown method");
+}
+
+}  // namespace vplane::engine

@@ -1,0 +1,104 @@
+// Three renderers on one sampler (engine/scene.h), so that differences in
+// time and memory come from their data structures alone:
+//
+//   exact     the exact compositor; every change re-renders from scratch
+//             (what a transfer-function change costs in today's tools);
+//   vp        the virtual plane with its tools (engine/virtual_plane.h);
+//   sb        the sample buffer of Ke and Chang (1993) as the paper built it:
+//             a linked list of sample nodes per ray; an edit changes node
+//             opacities and recomposites the list front to back;
+//   sb-array  the same algorithm on one contiguous array per ray.
+//
+// Every renderer keeps its own SceneState: edits and refinements apply
+// cumulatively, in order, and the exact renderer's image of the same state
+// is the truth the others are measured against.
+#pragma once
+
+#include <memory>
+#include <optional>
+#include <string>
+#include <string_view>
+#include <utility>
+#include <vector>
+
+#include <glm/vec4.hpp>
+
+#include "engine/scene.h"
+#include "engine/virtual_plane.h"
+
+namespace vplane::engine {
+
+enum class Method : std::uint8_t { exact, vp, sb, sb_array };
+std::string_view method_name(Method);
+std::optional<Method> method_from_name(std::string_view);
+std::vector<std::string_view> method_names();
+
+// Bytes held, by structure, as the structures count them.
+struct Bytes {
+  std::vector<std::pair<std::string, std::size_t>> parts;
+  std::size_t total() const;
+  std::string describe() const;  // "cells 123, samples 456"
+};
+
+class Renderer {
+ public:
+  virtual ~Renderer() = default;
+  virtual Method method() const = 0;
+  // Renders the scene in the renderer's state from scratch (the initial
+  // image: the state's base level, no refinements yet).
+  virtual void render(Counters& counters) = 0;
+  // Reduction or intensification of the selected samples.
+  virtual void edit(const OpacityEdit& edit, Counters& counters) = 0;
+  // Refinement of a region and depth range to a finer level.
+  virtual void refine(const Refinement& refinement, Counters& counters) = 0;
+  // Premultiplied RGBA, row 0 at the top.
+  virtual std::vector<glm::vec4> image() const = 0;
+  virtual Bytes bytes() const = 0;
+  // The structure's own invariants (the virtual plane's cells); the first
+  // violation, empty when none.
+  virtual std::string validate() const { return {}; }
+  virtual std::unique_ptr<Renderer> clone() const = 0;
+
+  const Scene& scene() const { return scene_; }
+  const SceneState& state() const { return state_; }
+
+ protected:
+  Renderer(const Scene& scene, SceneState state) : scene_(scene), state_(std::move(state)) {}
+  Renderer(const Renderer&) = default;
+  // Throws std::invalid_argument for an edit or refinement the scene cannot
+  // take (factor not finite or < 0, region outside the image, level not
+  // finer than the base).
+  void check(const OpacityEdit& e) const;
+  void check(const Refinement& r) const;
+
+  const Scene& scene_;
+  SceneState state_;
+};
+
+struct RendererOptions {
+  PlaneConfig plane;  // vp: rate, layout, policy, path (width/height from the scene)
+};
+
+std::unique_ptr<Renderer> make_renderer(Method method, const Scene& scene, const SceneState& state,
+                                        const RendererOptions& options = {});
+
+// ---- shared by the renderers ----------------------------------------------
+
+// Calls f(x, y, counters) for every pixel of [x0, x1) x [y0, y1), in
+// parallel over tiles; the counters are summed into `total`. f must touch
+// only memory of its own pixel.
+template <class F>
+void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f);
+
+// The segments of pixel (x, y), under `before`, that refinement r replaces:
+// keys in [r.key_lo, r.key_hi) below `end` (where the ray stopped), sampled
+// coarser than r.level. Each as [lo, hi) in depth keys, front to back.
+struct KeySpan {
+  std::uint32_t lo, hi;
+};
+void refined_segments(const Scene& scene, const SceneState& before, const Refinement& r, int x, int y,
+                      std::uint32_t end, std::vector<KeySpan>& out);
+
+}  // namespace vplane::engine
+
+#include "engine/renderer_impl.h"

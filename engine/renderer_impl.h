@@ -1,0 +1,24 @@
+// Template definitions for engine/renderer.h.
+#pragma once
+
+#include <tbb/blocked_range2d.h>
+#include <tbb/combinable.h>
+#include <tbb/parallel_for.h>
+
+namespace vplane::engine {
+
+template <class F>
+void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f) {
+  if (x0 >= x1 || y0 >= y1) return;
+  tbb::combinable<Counters> local;
+  // 16 x 16 tiles: each pixel depends only on its own ray, so the image
+  // does not depend on how tiles are scheduled; counters are integer sums.
+  tbb::parallel_for(tbb::blocked_range2d<int>(y0, y1, 16, x0, x1, 16), [&](const tbb::blocked_range2d<int>& r) {
+    Counters& c = local.local();
+    for (int y = r.rows().begin(); y < r.rows().end(); ++y)
+      for (int x = r.cols().begin(); x < r.cols().end(); ++x) f(x, y, c);
+  });
+  local.combine_each([&](const Counters& c) { total += c; });
+}
+
+}  // namespace vplane::engine

@@ -1,0 +1,283 @@
+#include "engine/scene.h"
+
+#include <algorithm>
+#include <cmath>
+#include <limits>
+#include <stdexcept>
+
+#include <glm/common.hpp>
+#include <glm/geometric.hpp>
+#include <tbb/blocked_range.h>
+#include <tbb/parallel_for.h>
+
+#include "engine/compositor.h"
+
+namespace vplane::engine {
+
+Counters& Counters::operator+=(const Counters& o) {
+  samples += o.samples;
+  composited += o.composited;
+  skipped += o.skipped;
+  terminated += o.terminated;
+  continued += o.continued;
+  pixels += o.pixels;
+  cells_written += o.cells_written;
+  nodes_visited += o.nodes_visited;
+  return *this;
+}
+
+namespace {
+
+std::uint32_t align_down(std::uint32_t j, int f) { return j - j % static_cast<std::uint32_t>(f); }
+
+}  // namespace
+
+Scene::Scene(Camera camera, std::vector<LevelSpec> specs, datasets::TransferFunction tf, SceneOptions options)
+    : camera_(std::move(camera)), tf_(std::move(tf)), options_(options) {
+  if (specs.empty() || !specs[0].volume) throw std::invalid_argument("scene: no volume");
+  if (specs[0].factor != 1) throw std::invalid_argument("scene: level 0 must have factor 1");
+  if (!(options_.step > 0.0) || !std::isfinite(options_.step))
+    throw std::invalid_argument("scene: the sample step must be positive");
+  if (!(options_.termination >= 0.0 && options_.termination < 1.0))
+    throw std::invalid_argument("scene: the termination threshold must be in [0, 1)");
+  if (options_.brick < 0 || options_.brick > 1024) throw std::invalid_argument("scene: brick size must be in [0, 1024]");
+  step_world_ = options_.step * camera_.voxel();
+  stop_ = options_.termination > 0.0 ? std::log(options_.termination) : -std::numeric_limits<double>::infinity();
+  const auto& d0 = specs[0].volume->dims();
+  const glm::dvec3 box0 = glm::dvec3(double(d0.x), double(d0.y), double(d0.z)) * specs[0].volume->spacing();
+  for (std::size_t l = 0; l < specs.size(); ++l) {
+    const LevelSpec& s = specs[l];
+    if (!s.volume || s.volume->empty()) throw std::invalid_argument("scene: a level has no volume");
+    if (l > 0 && (s.factor <= specs[l - 1].factor || s.factor % specs[l - 1].factor != 0))
+      throw std::invalid_argument("scene: each level's factor must be a multiple of the one before");
+    const auto& d = s.volume->dims();
+    const glm::dvec3 sp = s.volume->spacing();
+    const glm::dvec3 box = glm::dvec3(double(d.x), double(d.y), double(d.z)) * sp;
+    for (int a = 0; a < 3; ++a)
+      if (std::abs(box[a] - box0[a]) > sp[a] + 1e-9)
+        throw std::invalid_argument("scene: the levels do not cover the same box");
+    Level lv;
+    lv.spec = s;
+    lv.volume = s.volume.get();
+    lv.inv_spacing = 1.0 / sp;
+    lv.opacity_ratio = step_world_ * s.factor / tf_.unit_distance();
+    levels_.push_back(std::move(lv));
+  }
+  const double max_key = camera_.max_depth() / step_world_ + 2.0 * specs.back().factor;
+  if (!(max_key < double(INT32_MAX)))
+    throw std::invalid_argument("scene: the sample step is too small: depth keys would pass 2^31 - 1");
+  key_limit_ = static_cast<std::uint32_t>(max_key);
+
+  // Bricks: a brick is transparent if the transfer function is transparent
+  // over the value range of its voxels plus a one-voxel apron (trilinear
+  // interpolation near its faces reads the neighbours).
+  const int b = options_.brick;
+  if (b > 0)
+    for (Level& lv : levels_) {
+      const auto& d = lv.volume->dims();
+      lv.bx = (d.x + b - 1) / b;
+      lv.by = (d.y + b - 1) / b;
+      lv.bz = (d.z + b - 1) / b;
+      lv.transparent.assign(static_cast<std::size_t>(lv.bx * lv.by * lv.bz), 0);
+      tbb::parallel_for(tbb::blocked_range<std::int64_t>(0, lv.bz), [&](const tbb::blocked_range<std::int64_t>& r) {
+        for (std::int64_t k = r.begin(); k < r.end(); ++k)
+          for (std::int64_t j = 0; j < lv.by; ++j)
+            for (std::int64_t i = 0; i < lv.bx; ++i) {
+              float lo = std::numeric_limits<float>::infinity(), hi = -lo;
+              bool nonfinite = false;
+              for (std::int64_t z = std::max<std::int64_t>(k * b - 1, 0); z < std::min<std::int64_t>((k + 1) * b + 1, d.z); ++z)
+                for (std::int64_t y = std::max<std::int64_t>(j * b - 1, 0); y < std::min<std::int64_t>((j + 1) * b + 1, d.y); ++y)
+                  for (std::int64_t x = std::max<std::int64_t>(i * b - 1, 0); x < std::min<std::int64_t>((i + 1) * b + 1, d.x); ++x) {
+                    const float v = lv.volume->at(x, y, z);
+                    if (!std::isfinite(v)) nonfinite = true;
+                    lo = std::min(lo, v);
+                    hi = std::max(hi, v);
+                  }
+              lv.transparent[static_cast<std::size_t>((k * lv.by + j) * lv.bx + i)] =
+                  !nonfinite && tf_.transparent_everywhere(lo, hi);
+            }
+      });
+    }
+}
+
+double Scene::transparent_bricks(int level) const {
+  const Level& lv = levels_.at(static_cast<std::size_t>(level));
+  if (lv.transparent.empty()) return 0.0;
+  std::size_t n = 0;
+  for (auto t : lv.transparent) n += t;
+  return double(n) / double(lv.transparent.size());
+}
+
+double Scene::edited_opacity(const SceneState& state, int x, int y, std::uint8_t class_id, std::uint32_t key,
+                             double o) const {
+  // Opacities are float-valued at every stage, as the structures store
+  // them, so every renderer composites the very same numbers.
+  o = static_cast<float>(sanitize_opacity(o));
+  for (const OpacityEdit& e : state.edits)
+    if (e.selects(x, y, width(), class_id, key)) o = static_cast<float>(std::min(1.0, e.factor * o));
+  return o;
+}
+
+Scene::Segment Scene::segment(const SceneState& state, int x, int y, std::uint32_t j) const {
+  int l = state.base;
+  std::uint32_t key = align_down(j, factor(l));
+  for (const Refinement& r : state.refinements)
+    if (factor(r.level) < factor(l) && key >= r.key_lo && key < r.key_hi && r.region.contains(x, y, width())) {
+      l = r.level;
+      key = align_down(j, factor(l));
+    }
+  return {key, l};
+}
+
+float Scene::value(const Level& lv, const glm::dvec3& p) const {
+  const auto& d = lv.volume->dims();
+  const glm::dvec3 u = p * lv.inv_spacing - 0.5;
+  std::int64_t i[3], n[3] = {d.x, d.y, d.z};
+  float f[3];
+  for (int a = 0; a < 3; ++a) {
+    const double c = std::clamp(u[a], 0.0, double(n[a] - 1));
+    i[a] = std::min<std::int64_t>(static_cast<std::int64_t>(c), std::max<std::int64_t>(n[a] - 2, 0));
+    f[a] = static_cast<float>(c - double(i[a]));
+  }
+  const std::int64_t i1 = std::min(i[0] + 1, n[0] - 1), j1 = std::min(i[1] + 1, n[1] - 1),
+                     k1 = std::min(i[2] + 1, n[2] - 1);
+  const auto& v = *lv.volume;
+  auto lerp = [](float a, float b, float t) { return t == 0.0f ? a : a + t * (b - a); };
+  const float c00 = lerp(v.at(i[0], i[1], i[2]), v.at(i1, i[1], i[2]), f[0]);
+  const float c10 = lerp(v.at(i[0], j1, i[2]), v.at(i1, j1, i[2]), f[0]);
+  const float c01 = lerp(v.at(i[0], i[1], k1), v.at(i1, i[1], k1), f[0]);
+  const float c11 = lerp(v.at(i[0], j1, k1), v.at(i1, j1, k1), f[0]);
+  return lerp(lerp(c00, c10, f[1]), lerp(c01, c11, f[1]), f[2]);
+}
+
+bool Scene::sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s) const {
+  const auto c = tf_.lookup(value(lv, p));
+  if (c.class_id < 0 || !(c.opacity > 0.0f)) return false;
+  s.opacity = correct_opacity(c.opacity, lv.opacity_ratio);
+  s.class_id = static_cast<std::uint8_t>(c.class_id);
+  glm::vec3 col = c.colour;
+  const ShadingOptions& sh = options_.shading;
+  if (sh.enabled) {
+    const glm::dvec3 h = 1.0 / lv.inv_spacing;
+    const glm::dvec3 g((value(lv, p + glm::dvec3(h.x, 0, 0)) - value(lv, p - glm::dvec3(h.x, 0, 0))) / (2.0 * h.x),
+                       (value(lv, p + glm::dvec3(0, h.y, 0)) - value(lv, p - glm::dvec3(0, h.y, 0))) / (2.0 * h.y),
+                       (value(lv, p + glm::dvec3(0, 0, h.z)) - value(lv, p - glm::dvec3(0, 0, h.z))) / (2.0 * h.z));
+    const double len = glm::length(g);
+    // Blinn-Phong with a headlight: light, view and half vector all lie
+    // along the ray, two-sided.
+    if (len > 1e-6 && std::isfinite(len)) {
+      const float ndl = static_cast<float>(std::abs(glm::dot(g / len, dir)));
+      col = col * (sh.ambient + sh.diffuse * ndl) + glm::vec3(sh.specular * std::pow(ndl, sh.shininess));
+    } else {
+      col = col * (sh.ambient + sh.diffuse);
+    }
+    col = glm::clamp(col, glm::vec3(0.0f), glm::vec3(1.0f));
+  }
+  s.colour = col;
+  return true;
+}
+
+bool Scene::brick_transparent(const Level& lv, const glm::dvec3& p, double& t_exit, const Ray& ray, double t) const {
+  if (lv.transparent.empty()) return false;
+  const auto& d = lv.volume->dims();
+  const std::int64_t n[3] = {d.x, d.y, d.z}, nb[3] = {lv.bx, lv.by, lv.bz};
+  const glm::dvec3 u = p * lv.inv_spacing - 0.5;
+  const std::int64_t b = options_.brick;
+  std::int64_t bi[3];
+  for (int a = 0; a < 3; ++a) bi[a] = static_cast<std::int64_t>(std::clamp(u[a], 0.0, double(n[a] - 1))) / b;
+  if (!lv.transparent[static_cast<std::size_t>((bi[2] * nb[1] + bi[1]) * nb[0] + bi[0])]) return false;
+  // Where the ray leaves this brick's region of positions.
+  t_exit = std::numeric_limits<double>::infinity();
+  const glm::dvec3 sp = 1.0 / lv.inv_spacing;
+  for (int a = 0; a < 3; ++a) {
+    const double da = ray.dir[a];
+    if (da > 0.0 && bi[a] + 1 < nb[a]) {
+      const double bound = (double((bi[a] + 1) * b) + 0.5) * sp[a];
+      t_exit = std::min(t_exit, (bound - ray.origin[a]) / da);
+    } else if (da < 0.0 && bi[a] > 0) {
+      const double bound = (double(bi[a] * b) + 0.5) * sp[a];
+      t_exit = std::min(t_exit, (bound - ray.origin[a]) / da);
+    }
+  }
+  if (!(t_exit > t)) t_exit = t;  // round-off: no jump, but no harm
+  return true;
+}
+
+RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
+                    bool terminate, std::vector<Sample>& out, Counters& counters) const {
+  const Ray ray = camera_.ray(x, y);
+  if (!ray.hits()) return {from, false};
+  bool refined = false;
+  for (const Refinement& r : state.refinements)
+    if (r.region.contains(x, y, width())) refined = true;
+  const int f_max = factor(levels() - 1);
+  const double first = std::floor(ray.t0 / step_world_);
+  std::uint32_t j = std::max(from, align_down(static_cast<std::uint32_t>(std::max(first, 0.0)), f_max));
+  // No segment starting at or after this key has its centre inside the box
+  // (aligned for every level): where an exited ray ends, whichever way the
+  // walk got there.
+  const double last = std::ceil(std::ceil(ray.t1 / step_world_) / f_max) * f_max;
+  const std::uint32_t exit_key = static_cast<std::uint32_t>(std::min(last, double(key_limit_)));
+  hi = std::min(hi, exit_key);
+  while (j < hi) {
+    const Segment seg = segment(state, x, y, j);
+    const int f = factor(seg.level);
+    const double t = (double(j) + 0.5 * f) * step_world_;
+    if (t >= ray.t1) {
+      j = hi;
+      break;
+    }
+    if (t < ray.t0) {
+      j += static_cast<std::uint32_t>(f);
+      continue;
+    }
+    const Level& lv = levels_[static_cast<std::size_t>(seg.level)];
+    const glm::dvec3 p = ray.origin + ray.dir * t;
+    double t_exit = 0.0;
+    if (brick_transparent(lv, p, t_exit, ray, t)) {
+      std::uint32_t next = j + static_cast<std::uint32_t>(f);
+      // A pixel without refinements samples one level all along: jump to
+      // the first sample past the brick. Otherwise step one sample at a time
+      // (a refinement boundary may lie inside the brick).
+      if (!refined && std::isfinite(t_exit)) {
+        const double k = std::ceil((t_exit * (1.0 - 1e-12)) / (step_world_ * f) - 0.5);
+        if (k * f < double(hi)) next = std::max(next, static_cast<std::uint32_t>(std::max(k, 0.0)) * static_cast<std::uint32_t>(f));
+        else next = hi;
+      } else if (!refined) {
+        next = hi;
+      }
+      counters.skipped += (next - j) / static_cast<std::uint32_t>(f);
+      j = next;
+      continue;
+    }
+    ++counters.samples;
+    Sample s;
+    if (sample(lv, p, ray.dir, s)) {
+      s.id = j;
+      s.opacity = edited_opacity(state, x, y, s.class_id, j, s.opacity);
+      if (s.opacity > 0.0) {
+        out.push_back(s);
+        ++counters.composited;
+        log_t += std::log1p(-s.opacity);
+        if (terminate && log_t < stop_) {
+          ++counters.terminated;
+          return {j + static_cast<std::uint32_t>(f), true};
+        }
+      }
+    }
+    j += static_cast<std::uint32_t>(f);
+  }
+  return {std::max(j, hi), false};
+}
+
+RayEnd Scene::walk(const SceneState& state, int x, int y, std::uint32_t from, double log_t, std::vector<Sample>& out,
+                   Counters& counters) const {
+  return march(state, x, y, from, UINT32_MAX, log_t, true, out, counters);
+}
+
+void Scene::walk_range(const SceneState& state, int x, int y, std::uint32_t lo, std::uint32_t hi,
+                       std::vector<Sample>& out, Counters& counters) const {
+  march(state, x, y, lo, hi, 0.0, false, out, counters);
+}
+
+}  // namespace vplane::engine

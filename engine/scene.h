@@ -1,0 +1,185 @@
+// The sampler every renderer shares, so that differences between renderers
+// come from their data structures alone. A Scene is the constant part (the
+// camera, the volume at each level of detail, the transfer function, shading
+// and the early-termination threshold); a SceneState is what the user has
+// done to it (which level the image started from, the opacity edits and the
+// refinements, in order). Walking a ray through a scene in a state gives its
+// classified, shaded samples front to back; each renderer composites them its
+// own way.
+//
+// Depth keys. Along every ray the finest sample step S (scene option `step`,
+// in voxels) cuts depth into segments [j S, (j + 1) S), j = 0, 1, ... from the
+// camera's t = 0. A level with factor f samples once per f segments, at the
+// centre of [k f S, (k + 1) f S), and that sample's depth key is k f. A
+// refinement replaces a coarse sample (key k f) by the finer level's samples
+// of the same span (keys k f ... k f + f - 1), so keys stay strictly
+// increasing along a ray whatever has been refined.
+#pragma once
+
+#include <bitset>
+#include <cstdint>
+#include <memory>
+#include <span>
+#include <string>
+#include <vector>
+
+#include "datasets/transfer_function.h"
+#include "datasets/volume.h"
+#include "engine/camera.h"
+#include "engine/sample.h"
+
+namespace vplane::engine {
+
+struct ShadingOptions {
+  bool enabled = true;
+  float ambient = 0.35f, diffuse = 0.65f, specular = 0.25f, shininess = 24.0f;
+};
+
+struct SceneOptions {
+  ShadingOptions shading;
+  // A ray stops after the sample that brings its transmittance below this;
+  // explicit and reported, 0 disables early termination.
+  double termination = 1e-4;
+  double step = 1.0;  // finest sample step, in voxels (Camera::voxel())
+  int brick = 8;      // empty-space bricks, in voxels of each level; 0 = no skipping
+};
+
+// One level of detail: a volume covering the same box as the others, and
+// the number of finest steps between its samples (1 for the full data).
+struct LevelSpec {
+  std::shared_ptr<const datasets::Volume> volume;
+  int factor = 1;
+  std::string name;  // "full", "z/2", ... for reports
+};
+
+// Counters every renderer, render and edit reports (summed over pixels).
+struct Counters {
+  std::uint64_t samples = 0;        // volume samples taken (positions interpolated and classified)
+  std::uint64_t composited = 0;     // non-transparent samples handed to a compositor
+  std::uint64_t skipped = 0;        // positions passed over in transparent bricks
+  std::uint64_t terminated = 0;     // rays stopped by early termination
+  std::uint64_t continued = 0;      // rays continued past their recorded end
+  std::uint64_t pixels = 0;         // pixels an edit changed or recomposited
+  std::uint64_t cells_written = 0;  // virtual-plane cells that changed owner
+  std::uint64_t nodes_visited = 0;  // sample-buffer nodes read or written
+  Counters& operator+=(const Counters& o);
+};
+
+// A pixel rectangle [x0, x1) x [y0, y1), with an optional mask over the
+// whole image (non-zero = selected).
+struct Region {
+  int x0 = 0, y0 = 0, x1 = 0, y1 = 0;
+  std::shared_ptr<const std::vector<std::uint8_t>> mask;
+  bool contains(int x, int y, int width) const {
+    if (x < x0 || x >= x1 || y < y0 || y >= y1) return false;
+    return !mask || (*mask)[static_cast<std::size_t>(y) * width + x] != 0;
+  }
+};
+
+// Reduction (factor < 1) or intensification (factor > 1) of the samples of
+// some classes (none = all) inside a region and a depth-key range [key_lo,
+// key_hi): O' = min(1, factor * O).
+struct OpacityEdit {
+  Region region;
+  std::bitset<256> classes;
+  std::uint32_t key_lo = 0, key_hi = UINT32_MAX;
+  double factor = 1.0;
+  bool selects(int x, int y, int width, std::uint8_t class_id, std::uint32_t key) const {
+    return key >= key_lo && key < key_hi && (classes.none() || classes.test(class_id)) && region.contains(x, y, width);
+  }
+};
+
+// Segments whose key lies in [key_lo, key_hi), in the region, sampled at a
+// coarser level than `level` are sampled at `level` from now on.
+struct Refinement {
+  Region region;
+  std::uint32_t key_lo = 0, key_hi = UINT32_MAX;
+  int level = 0;
+};
+
+struct SceneState {
+  int base = 0;  // the level the initial image samples
+  std::vector<OpacityEdit> edits;
+  std::vector<Refinement> refinements;
+};
+
+// Where a ray stopped: the key of the next segment it would sample, and
+// whether it stopped because of early termination (it can be continued from
+// `next`) or because it left the volume (or never met it).
+struct RayEnd {
+  std::uint32_t next = 0;
+  bool terminated = false;
+};
+
+class Scene {
+ public:
+  // levels[0] must be the full data with factor 1; every later factor must
+  // be a multiple of the one before. Throws std::invalid_argument.
+  Scene(Camera camera, std::vector<LevelSpec> levels, datasets::TransferFunction tf, SceneOptions options);
+
+  const Camera& camera() const { return camera_; }
+  int width() const { return camera_.width(); }
+  int height() const { return camera_.height(); }
+  const SceneOptions& options() const { return options_; }
+  const datasets::TransferFunction& tf() const { return tf_; }
+  int levels() const { return static_cast<int>(levels_.size()); }
+  int factor(int level) const { return levels_.at(static_cast<std::size_t>(level)).spec.factor; }
+  const LevelSpec& level(int l) const { return levels_.at(static_cast<std::size_t>(l)).spec; }
+  // Fraction of each level's bricks that are transparent under the TF.
+  double transparent_bricks(int level) const;
+  // log(termination), -inf when disabled.
+  double stop_log_t() const { return stop_; }
+
+  // The ray of pixel (x, y) from key `from` (0 = its start) on, with the
+  // transmittance so far exp(log_t): appends its non-transparent samples to
+  // `out` and stops after the one that brings the transmittance below the
+  // termination threshold. Samples carry their edited opacities.
+  RayEnd walk(const SceneState& state, int x, int y, std::uint32_t from, double log_t, std::vector<Sample>& out,
+              Counters& counters) const;
+  // The samples of the segments with keys in [lo, hi), no termination.
+  void walk_range(const SceneState& state, int x, int y, std::uint32_t lo, std::uint32_t hi,
+                  std::vector<Sample>& out, Counters& counters) const;
+  // The level and key of the segment containing key j for pixel (x, y).
+  struct Segment {
+    std::uint32_t key;
+    int level;
+  };
+  Segment segment(const SceneState& state, int x, int y, std::uint32_t j) const;
+  // Trilinear value of a level at world point p (clamped at the faces).
+  float interpolate(int level, const glm::dvec3& p) const {
+    return value(levels_.at(static_cast<std::size_t>(level)), p);
+  }
+  // Opacity of a sample after the state's edits, in order, rounded to
+  // float after each (what the structures store).
+  double edited_opacity(const SceneState& state, int x, int y, std::uint8_t class_id, std::uint32_t key,
+                        double opacity) const;
+
+ private:
+  struct Level {
+    LevelSpec spec;
+    const datasets::Volume* volume;
+    glm::dvec3 inv_spacing;
+    double opacity_ratio;  // sample step over the TF's unit distance
+    std::int64_t bx = 0, by = 0, bz = 0;
+    std::vector<std::uint8_t> transparent;  // per brick
+  };
+  struct PixelRefinements;
+
+  // Walks segments of keys [from, hi) front to back; `terminate` enables the
+  // early stop. The shared body of walk and walk_range.
+  RayEnd march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
+               bool terminate, std::vector<Sample>& out, Counters& counters) const;
+  bool sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s) const;
+  float value(const Level& lv, const glm::dvec3& p) const;
+  bool brick_transparent(const Level& lv, const glm::dvec3& p, double& t_exit, const Ray& ray, double t) const;
+
+  Camera camera_;
+  std::vector<Level> levels_;
+  datasets::TransferFunction tf_;
+  SceneOptions options_;
+  double step_world_;  // S in world units
+  double stop_;
+  std::uint32_t key_limit_;  // keys of every ray stay below this
+};
+
+}  // namespace vplane::engine

@@ -1,0 +1,148 @@
+// The virtual-plane renderer: rays fill a plane of K x K cells per pixel;
+// edits and refinements change the cells of the selected samples only, and
+// a ray is continued from where it stopped when an edit leaves its pixel
+// short of cells (the reduction tool's "continue this ray").
+#include <algorithm>
+#include <memory>
+#include <optional>
+
+#include "engine/renderer.h"
+
+namespace vplane::engine {
+
+namespace {
+
+class VpRenderer final : public Renderer {
+ public:
+  VpRenderer(const Scene& scene, const SceneState& state, const PlaneConfig& config)
+      : Renderer(scene, state), config_(config) {
+    config_.width = scene.width();
+    config_.height = scene.height();
+  }
+
+  Method method() const override { return Method::vp; }
+
+  void render(Counters& counters) override {
+    plane_.emplace(config_);
+    ends_.assign(static_cast<std::size_t>(config_.width) * config_.height, RayEnd{});
+    for_pixels(0, 0, config_.width, config_.height, counters, [&](int x, int y, Counters& c) {
+      thread_local std::vector<Sample> s;
+      s.clear();
+      ends_[index(x, y)] = scene_.walk(state_, x, y, 0, 0.0, s, c);
+      if (!s.empty()) c.cells_written += plane_->fill(x, y, s);
+    });
+  }
+
+  void edit(const OpacityEdit& e, Counters& counters) override {
+    check(e);
+    state_.edits.push_back(e);
+    const int w = config_.width;
+    for_pixels(e.region.x0, e.region.y0, e.region.x1, e.region.y1, counters, [&](int x, int y, Counters& c) {
+      if (!e.region.contains(x, y, w)) return;
+      thread_local std::vector<std::pair<std::uint32_t, double>> changes;
+      changes.clear();
+      for (const SampleRecord& r : plane_->samples(x, y))
+        if (e.selects(x, y, w, r.class_id, r.id)) {
+          const double o = std::min(1.0, e.factor * double(r.opacity));
+          if (static_cast<float>(o) != r.opacity) changes.emplace_back(r.id, o);
+        }
+      if (changes.empty()) return;
+      const EditStats st = plane_->set_opacities(x, y, changes);
+      c.cells_written += st.cells_written;
+      ++c.pixels;
+      continue_ray(x, y, c);
+    });
+  }
+
+  void refine(const Refinement& r, Counters& counters) override {
+    check(r);
+    const SceneState before = state_;
+    state_.refinements.push_back(r);
+    for_pixels(r.region.x0, r.region.y0, r.region.x1, r.region.y1, counters, [&](int x, int y, Counters& c) {
+      thread_local std::vector<KeySpan> runs;
+      thread_local std::vector<Sample> fine, added;
+      thread_local std::vector<Replacement> reps;
+      refined_segments(scene_, before, r, x, y, ends_[index(x, y)].next, runs);
+      if (runs.empty()) return;
+      fine.clear();
+      for (const KeySpan& k : runs) scene_.walk_range(state_, x, y, k.lo, k.hi, fine, c);
+      // Each old segment's coarse sample (if it had one) is replaced by the
+      // fine samples of its span; fine samples of a segment whose coarse
+      // sample was transparent are inserted.
+      reps.clear();
+      added.clear();
+      const auto recs = plane_->samples(x, y);
+      std::size_t f = 0;
+      for (const KeySpan& k : runs)
+        for (std::uint32_t s = k.lo; s < k.hi;) {
+          const Scene::Segment seg = scene_.segment(before, x, y, s);
+          const std::uint32_t end = s + static_cast<std::uint32_t>(scene_.factor(seg.level));
+          const std::size_t f0 = f;
+          while (f < fine.size() && fine[f].id < end) ++f;
+          const auto it = std::lower_bound(recs.begin(), recs.end(), s,
+                                           [](const SampleRecord& a, std::uint32_t v) { return a.id < v; });
+          if (it != recs.end() && it->id == s)
+            reps.push_back({s, std::span<const Sample>(fine.data() + f0, f - f0)});
+          else
+            added.insert(added.end(), fine.begin() + static_cast<std::ptrdiff_t>(f0),
+                         fine.begin() + static_cast<std::ptrdiff_t>(f));
+          s = end;
+        }
+      if (reps.empty() && added.empty()) return;
+      if (!reps.empty()) c.cells_written += plane_->refine(x, y, reps).cells_written;
+      if (!added.empty()) c.cells_written += plane_->insert(x, y, added).cells_written;
+      ++c.pixels;
+      continue_ray(x, y, c);
+    });
+  }
+
+  std::vector<glm::vec4> image() const override { return plane_ ? plane_->image() : std::vector<glm::vec4>{}; }
+
+  Bytes bytes() const override {
+    Bytes b;
+    if (plane_) {
+      const PlaneBytes pb = plane_->bytes();
+      b.parts = {{"cells", pb.cells}, {"samples", pb.samples}, {"index", pb.index}};
+    }
+    b.parts.emplace_back("ray ends", ends_.capacity() * sizeof(RayEnd));
+    return b;
+  }
+
+  std::unique_ptr<Renderer> clone() const override {
+    auto c = std::make_unique<VpRenderer>(scene_, state_, config_);
+    if (plane_) c->plane_.emplace(plane_->clone());
+    c->ends_ = ends_;
+    return c;
+  }
+
+  std::string validate() const override { return plane_ ? plane_->validate() : std::string(); }
+
+ private:
+  std::size_t index(int x, int y) const { return static_cast<std::size_t>(y) * config_.width + x; }
+
+  // A ray that stopped by early termination is continued if its pixel's
+  // transmittance is back above the threshold.
+  void continue_ray(int x, int y, Counters& c) {
+    RayEnd& e = ends_[index(x, y)];
+    if (!e.terminated) return;
+    const double log_t = plane_->log_transmittance(x, y);
+    if (log_t < scene_.stop_log_t()) return;
+    thread_local std::vector<Sample> s;
+    s.clear();
+    e = scene_.walk(state_, x, y, e.next, log_t, s, c);
+    ++c.continued;
+    if (!s.empty()) c.cells_written += plane_->fill(x, y, s);
+  }
+
+  PlaneConfig config_;
+  std::optional<VirtualPlane> plane_;
+  std::vector<RayEnd> ends_;
+};
+
+}  // namespace
+
+std::unique_ptr<Renderer> make_vp_renderer(const Scene& scene, const SceneState& state, const PlaneConfig& config) {
+  return std::make_unique<VpRenderer>(scene, state, config);
+}
+
+}  // namespace vplane::engine

@@ -1,0 +1,35 @@
+// Command-line options shared by the rendering commands: camera, sampling
+// and virtual-plane settings, each checked with a clear message.
+#pragma once
+
+#include <string>
+#include <vector>
+
+#include <glm/vec3.hpp>
+
+#include "engine/scene.h"
+#include "engine/virtual_plane.h"
+#include "harness/args.h"
+#include "harness/scene_setup.h"
+
+namespace vplane::harness {
+
+std::vector<std::string> scene_option_names();  // camera, size, view, ... step, termination, brick
+std::vector<std::string> plane_option_names();  // rate, layout, policy, path
+
+CameraSpec camera_from(const Args& args);
+engine::SceneOptions scene_options_from(const Args& args);  // also reads the no-shading flag
+engine::PlaneConfig plane_config_from(const Args& args);
+
+// "x", "y", "z", optionally ":FACTOR".
+CompressSpec parse_compress(const std::string& text, const std::string& where);
+// "X,Y,Z" and "WxH".
+glm::dvec3 parse_vec3(const std::string& text, const std::string& where, const std::string& what);
+void parse_size(const std::string& text, const std::string& where, int& width, int& height);
+
+// Names to enum values, with the message listing the accepted ones.
+engine::Layout parse_layout(const std::string& s, const std::string& where);
+engine::Policy parse_policy(const std::string& s, const std::string& where);
+engine::PathKind parse_path(const std::string& s, const std::string& where);
+
+}  // namespace vplane::harness

@@ -1,0 +1,406 @@
+// The three renderers on one sampler, through seeded sequences of edits and
+// refinements: sb and sb-array equal exact, vp is within its rounding bound,
+// pixels outside a selection do not change, edits sample the volume only
+// where the method needs it, and images do not depend on the thread count.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+#include <random>
+
+#include <tbb/global_control.h>
+
+#include "datasets/materials.h"
+#include "datasets/phantom.h"
+#include "datasets/transfer_function.h"
+#include "engine/renderer.h"
+
+using namespace vplane;
+
+namespace {
+
+// A body of nested material shells with noise, in air: every class, thin
+// and thick parts, rays that saturate and rays that do not.
+std::shared_ptr<datasets::Volume> shells(std::uint64_t seed, datasets::Dims d = {20, 18, 32}) {
+  auto v = std::make_shared<datasets::Volume>(d, -1000.0f);
+  std::mt19937_64 rng(seed);
+  std::normal_distribution<float> noise(0.0f, 12.0f);
+  const float vals[] = {0.0f, -100.0f, 80.0f, -700.0f, 300.0f, 1000.0f};  // skin fat soft lung heart bone
+  const glm::dvec3 c(d.x * 0.45, d.y * 0.5, d.z * 0.5);
+  for (std::int64_t z = 0; z < d.z; ++z)
+    for (std::int64_t y = 0; y < d.y; ++y)
+      for (std::int64_t x = 0; x < d.x; ++x) {
+        const glm::dvec3 p = (glm::dvec3(double(x), double(y), double(z)) - c) / glm::dvec3(d.x * 0.4, d.y * 0.45, d.z * 0.42);
+        const double r = std::sqrt(p.x * p.x + p.y * p.y + p.z * p.z);
+        if (r > 1.0) {
+          // Dust: isolated faint voxels whose pairs along z average to air,
+          // so the coarse level misses them and refinement must insert them.
+          if (z % 2 == 1 && rng() % 16 == 0) v->at(x, y, z) = -850.0f;
+          continue;
+        }
+        const int shell = std::min(5, static_cast<int>((1.0 - r) * 7.0));
+        v->at(x, y, z) = vals[shell] + noise(rng);
+      }
+  return v;
+}
+
+struct World {
+  std::unique_ptr<engine::Scene> scene;
+  engine::SceneState base;
+};
+
+World make_world(std::shared_ptr<datasets::Volume> full, const engine::Camera& cam, engine::SceneOptions o) {
+  auto coarse = std::make_shared<datasets::Volume>(datasets::compress_pairs(*full, 2));
+  World w;
+  w.scene = std::make_unique<engine::Scene>(cam, std::vector<engine::LevelSpec>{{full, 1, "full"}, {coarse, 2, "z/2"}},
+                                            datasets::TransferFunction::sloth_default(), o);
+  w.base.base = 1;
+  return w;
+}
+
+int cls(const char* name) { return datasets::TransferFunction::sloth_default().find(name); }
+
+// One step of a seeded sequence, applied to a renderer.
+struct Step {
+  bool refine = false;
+  engine::OpacityEdit edit;
+  engine::Refinement refinement;
+};
+
+std::vector<Step> random_steps(std::uint64_t seed, int w, int h, int n) {
+  std::mt19937_64 rng(seed);
+  std::vector<Step> steps;
+  auto region = [&] {
+    std::uniform_int_distribution<int> ux(0, w - 1), uy(0, h - 1);
+    int x0 = ux(rng), x1 = ux(rng), y0 = uy(rng), y1 = uy(rng);
+    if (x0 > x1) std::swap(x0, x1);
+    if (y0 > y1) std::swap(y0, y1);
+    return engine::Region{x0, y0, x1 + 1, y1 + 1, nullptr};
+  };
+  // The paper's four steps first, then random ones.
+  Step red;
+  red.edit.region = {0, h / 4, w, 3 * h / 4, nullptr};
+  red.edit.classes.set(cls("skin")).set(cls("fat"));
+  red.edit.factor = 0.0;
+  Step inten;
+  inten.edit.region = {w / 4, h / 4, 3 * w / 4, 3 * h / 4, nullptr};
+  inten.edit.classes.set(cls("heart"));
+  inten.edit.factor = 3.0;
+  Step ref;
+  ref.refine = true;
+  ref.refinement.region = {w / 4, h / 4, 3 * w / 4, 3 * h / 4, nullptr};
+  ref.refinement.key_lo = 0;
+  ref.refinement.key_hi = 20;
+  ref.refinement.level = 0;
+  steps = {red, inten, ref};
+  std::uniform_real_distribution<double> uf(0.0, 4.0);
+  std::uniform_int_distribution<int> uc(0, 5), uk(0, 40);
+  for (int i = 0; i < n; ++i) {
+    Step s;
+    if (i % 3 == 2) {
+      s.refine = true;
+      s.refinement.region = region();
+      s.refinement.key_lo = static_cast<std::uint32_t>(uk(rng));
+      s.refinement.key_hi = s.refinement.key_lo + 1 + static_cast<std::uint32_t>(uk(rng));
+      s.refinement.level = 0;
+    } else {
+      s.edit.region = region();
+      if (rng() % 2) s.edit.classes.set(static_cast<std::size_t>(uc(rng)));
+      s.edit.factor = rng() % 4 == 0 ? 0.0 : uf(rng);
+      if (rng() % 2) {
+        s.edit.key_lo = static_cast<std::uint32_t>(uk(rng));
+        s.edit.key_hi = s.edit.key_lo + 1 + static_cast<std::uint32_t>(uk(rng));
+      }
+    }
+    steps.push_back(s);
+  }
+  return steps;
+}
+
+void apply(engine::Renderer& r, const Step& s, engine::Counters& c) {
+  if (s.refine)
+    r.refine(s.refinement, c);
+  else
+    r.edit(s.edit, c);
+}
+
+// The carry policy's bound for one pixel, from the exact samples of the
+// same state: colour TV over 2N, plus half an 8-bit step.
+double vp_bound(const engine::Scene& scene, const engine::SceneState& st, int x, int y, int n) {
+  std::vector<engine::Sample> s;
+  engine::Counters c;
+  scene.walk(st, x, y, 0, 0.0, s, c);
+  double tv = 0.0;
+  for (int ch = 0; ch < 3; ++ch) {
+    double t = 0.0;
+    for (std::size_t j = 0; j < s.size(); ++j) {
+      const double a = engine::quantize_channel(s[j].colour[ch]) / 255.0;
+      const double b = j + 1 < s.size() ? engine::quantize_channel(s[j + 1].colour[ch]) / 255.0 : 0.0;
+      t += std::abs(a - b);
+    }
+    tv = std::max(tv, t);
+  }
+  return tv / (2.0 * n) + 0.5 / 255.0 + 1e-5;
+}
+
+double max_diff(const std::vector<glm::vec4>& a, const std::vector<glm::vec4>& b) {
+  double m = 0.0;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    for (int c = 0; c < 4; ++c) m = std::max(m, double(std::abs(a[i][c] - b[i][c])));
+  return m;
+}
+
+void check_sequence(const World& w, const engine::RendererOptions& ro, std::uint64_t seed, double termination) {
+  const engine::Scene& sc = *w.scene;
+  auto exact = engine::make_renderer(engine::Method::exact, sc, w.base);
+  auto vp = engine::make_renderer(engine::Method::vp, sc, w.base, ro);
+  auto sb = engine::make_renderer(engine::Method::sb, sc, w.base);
+  auto sa = engine::make_renderer(engine::Method::sb_array, sc, w.base);
+  engine::Counters c;
+  for (auto* r : {exact.get(), vp.get(), sb.get(), sa.get()}) r->render(c);
+  const int n = ro.plane.rate * ro.plane.rate;
+  const auto steps = random_steps(seed, sc.width(), sc.height(), 12);
+  // The sequence must exercise what it claims to: covered pixels, edits
+  // that change the image, refinements that touch pixels.
+  std::size_t covered = 0, changed = 0, refined = 0, continued = 0;
+  for (const auto& p : exact->image()) covered += p.a > 0.0f;
+  EXPECT_GT(covered, exact->image().size() / 5);
+  for (std::size_t k = 0; k <= steps.size(); ++k) {
+    if (k > 0) {
+      const Step& s = steps[k - 1];
+      const auto before = vp->image();
+      const auto exact_before = exact->image();
+      for (auto* r : {exact.get(), vp.get(), sb.get(), sa.get()}) {
+        engine::Counters ec;
+        apply(*r, s, ec);
+        if (r == vp.get() && s.refine) refined += ec.pixels;
+        if (r == vp.get()) continued += ec.continued;
+      }
+      changed += exact->image() != exact_before;
+      // vp pixels outside the selection are untouched, bit for bit.
+      const auto after = vp->image();
+      const engine::Region& g = s.refine ? s.refinement.region : s.edit.region;
+      for (int y = 0; y < sc.height(); ++y)
+        for (int x = 0; x < sc.width(); ++x)
+          if (!g.contains(x, y, sc.width())) {
+            const std::size_t i = static_cast<std::size_t>(y) * sc.width() + x;
+            ASSERT_EQ(before[i], after[i]) << "step " << k << " pixel " << x << "," << y;
+          }
+    }
+    ASSERT_EQ(vp->validate(), "") << "step " << k;
+    const auto e = exact->image(), v = vp->image(), b = sb->image(), a = sa->image();
+    EXPECT_LE(max_diff(b, e), 2e-6) << "sb step " << k;
+    EXPECT_LE(max_diff(a, e), 2e-6) << "sb-array step " << k;
+    EXPECT_EQ(b, a) << "sb and sb-array differ at step " << k;
+    if (k == steps.size()) {
+      EXPECT_GE(changed, steps.size() / 3);
+      EXPECT_GT(refined, 0u);
+      if (termination > 0.0) EXPECT_GT(continued, 0u);
+    }
+    if (ro.plane.policy != engine::Policy::carry) continue;
+    const double slack = termination > 0.0 ? termination + 1.0 / n : 0.0;
+    for (int y = 0; y < sc.height(); ++y)
+      for (int x = 0; x < sc.width(); ++x) {
+        const std::size_t i = static_cast<std::size_t>(y) * sc.width() + x;
+        const double bound = vp_bound(sc, exact->state(), x, y, n) + slack;
+        for (int ch = 0; ch < 3; ++ch)
+          ASSERT_LE(std::abs(v[i][ch] - e[i][ch]), bound) << "step " << k << " pixel " << x << "," << y;
+        ASSERT_LE(std::abs(v[i].a - e[i].a), 0.5 / n + 1e-6 + slack) << "step " << k << " pixel " << x << "," << y;
+        // vp holds at least the samples exact composites (a ray reopened by
+        // a reduction has been continued as far as exact goes).
+        ASSERT_GE(v[i].a, e[i].a - 0.5 / n - 1e-6) << "step " << k << " pixel " << x << "," << y;
+      }
+  }
+}
+
+engine::RendererOptions plane(int rate, engine::Layout l = engine::Layout::compact,
+                              engine::Policy p = engine::Policy::carry) {
+  engine::RendererOptions ro;
+  ro.plane.rate = rate;
+  ro.plane.layout = l;
+  ro.plane.policy = p;
+  return ro;
+}
+
+}  // namespace
+
+TEST(Renderers, SeededSequencesOrthoZWithoutTermination) {
+  auto v = shells(1);
+  engine::SceneOptions o;
+  o.termination = 0.0;
+  const World w = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o);
+  for (int k : {2, 8})
+    for (auto l : {engine::Layout::compact, engine::Layout::faithful}) check_sequence(w, plane(k, l), 10 + k, 0.0);
+}
+
+TEST(Renderers, SeededSequencesWithEarlyTermination) {
+  auto v = shells(2);
+  engine::SceneOptions o;
+  o.termination = 0.1;  // high, so that reductions reopen rays
+  const World w = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o);
+  check_sequence(w, plane(8), 21, o.termination);
+  check_sequence(w, plane(4, engine::Layout::compact, engine::Policy::paper), 22, o.termination);
+}
+
+TEST(Renderers, SeededSequencesOrthoAndPerspective) {
+  auto v = shells(3);
+  engine::SceneOptions o;
+  o.termination = 0.05;
+  o.step = 0.75;
+  const World a = make_world(v, engine::Camera::ortho(v->dims(), v->spacing(), glm::dvec3(0.4, -0.3, 1.0),
+                                                      glm::dvec3(0, 1, 0), 24, 20, 1.3), o);
+  check_sequence(a, plane(8), 31, o.termination);
+  const World b = make_world(v, engine::Camera::perspective(v->dims(), v->spacing(), glm::dvec3(22, 12, -22),
+                                                            glm::dvec3(10, 9, 16), glm::dvec3(0, 1, 0), 35.0, 22, 20), o);
+  check_sequence(b, plane(8, engine::Layout::faithful), 32, o.termination);
+}
+
+TEST(Renderers, RefiningEverythingReproducesADirectFineRender) {
+  auto v = shells(4);
+  engine::SceneOptions o;
+  o.termination = 0.0;
+  const World w = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o);
+  engine::Refinement all;
+  all.region = {0, 0, w.scene->width(), w.scene->height(), nullptr};
+  all.level = 0;
+  engine::SceneState fine;  // base 0: the full data from the start
+  auto direct = engine::make_renderer(engine::Method::exact, *w.scene, fine);
+  engine::Counters c;
+  direct->render(c);
+  for (auto m : {engine::Method::vp, engine::Method::sb, engine::Method::sb_array}) {
+    auto r = engine::make_renderer(m, *w.scene, w.base, plane(8));
+    r->render(c);
+    r->refine(all, c);
+    const auto img = r->image(), ref = direct->image();
+    if (m == engine::Method::vp) {
+      for (int y = 0; y < w.scene->height(); ++y)
+        for (int x = 0; x < w.scene->width(); ++x) {
+          const std::size_t i = static_cast<std::size_t>(y) * w.scene->width() + x;
+          const double bound = vp_bound(*w.scene, fine, x, y, 64);
+          for (int ch = 0; ch < 3; ++ch) ASSERT_LE(std::abs(img[i][ch] - ref[i][ch]), bound) << x << "," << y;
+          ASSERT_LE(std::abs(img[i].a - ref[i].a), 0.5 / 64 + 1e-6) << x << "," << y;
+        }
+    } else {
+      EXPECT_LE(max_diff(img, ref), 2e-6) << engine::method_name(m);
+    }
+  }
+}
+
+TEST(Renderers, EditsSampleTheVolumeOnlyWhereTheMethodNeedsIt) {
+  auto v = shells(5);
+  engine::SceneOptions o;
+  o.termination = 0.0;  // no ray stops early: nothing to continue
+  const World w = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o);
+  const int W = w.scene->width(), H = w.scene->height();
+  for (auto m : {engine::Method::vp, engine::Method::sb, engine::Method::sb_array}) {
+    auto r = engine::make_renderer(m, *w.scene, w.base, plane(8));
+    engine::Counters c0;
+    r->render(c0);
+    EXPECT_GT(c0.samples, 0u);
+    engine::OpacityEdit e;
+    e.region = {0, 0, W, H, nullptr};
+    e.classes.set(cls("skin"));
+    e.factor = 0.0;
+    engine::Counters c1;
+    r->edit(e, c1);
+    EXPECT_EQ(c1.samples, 0u) << engine::method_name(m);
+    EXPECT_GT(c1.pixels, 0u);
+    e.factor = 2.5;
+    e.classes.reset();
+    e.classes.set(cls("heart"));
+    engine::Counters c2;
+    r->edit(e, c2);
+    EXPECT_EQ(c2.samples, 0u);
+    if (m == engine::Method::vp) {
+      EXPECT_GT(c2.cells_written, 0u);
+    } else {
+      EXPECT_GT(c2.nodes_visited, 0u);
+    }
+    // Refinement samples the full data inside the refined segments only:
+    // at most (pixels in region) x (keys in the depth range).
+    engine::Refinement f;
+    f.region = {2, 3, 12, 9, nullptr};
+    f.key_lo = 4;
+    f.key_hi = 14;
+    f.level = 0;
+    engine::Counters c3;
+    r->refine(f, c3);
+    EXPECT_GT(c3.samples, 0u);
+    EXPECT_LE(c3.samples + c3.skipped, 10u * 6u * 10u) << engine::method_name(m);
+  }
+  // With early termination, a reduction continues exactly the rays whose
+  // pixels it reopened, from where they stopped.
+  engine::SceneOptions t;
+  t.termination = 1e-2;
+  const World wt = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), t);
+  for (auto m : {engine::Method::vp, engine::Method::sb}) {
+    auto r = engine::make_renderer(m, *wt.scene, wt.base, plane(8));
+    engine::Counters c0;
+    r->render(c0);
+    ASSERT_GT(c0.terminated, 0u);
+    engine::OpacityEdit e;
+    e.region = {0, 0, W, H, nullptr};
+    e.factor = 0.0;
+    e.classes.set(cls("skin")).set(cls("fat")).set(cls("soft"));
+    engine::Counters c1;
+    r->edit(e, c1);
+    EXPECT_GT(c1.continued, 0u) << engine::method_name(m);
+    EXPECT_LE(c1.continued, c0.terminated);
+    EXPECT_GT(c1.samples, 0u);
+    EXPECT_LT(c1.samples + c1.skipped, c0.samples + c0.skipped);  // only behind the recorded ends
+  }
+}
+
+TEST(Renderers, ImagesAreIdenticalForOneAndTwoThreads) {
+  auto v = shells(6);
+  engine::SceneOptions o;
+  const World w = make_world(v, engine::Camera::perspective(v->dims(), v->spacing(), glm::dvec3(-20, 30, -30),
+                                                            glm::dvec3(10, 9, 16), glm::dvec3(0, 1, 0), 40.0, 40, 36), o);
+  const auto steps = random_steps(61, 40, 36, 6);
+  for (auto m : {engine::Method::exact, engine::Method::vp, engine::Method::sb, engine::Method::sb_array}) {
+    std::vector<std::vector<glm::vec4>> imgs[2];
+    std::uint64_t samples[2] = {0, 0};
+    for (int t = 0; t < 2; ++t) {
+      tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(t + 1));
+      auto r = engine::make_renderer(m, *w.scene, w.base, plane(8));
+      engine::Counters c;
+      r->render(c);
+      imgs[t].push_back(r->image());
+      for (const Step& s : steps) {
+        apply(*r, s, c);
+        imgs[t].push_back(r->image());
+      }
+      samples[t] = c.samples;
+    }
+    EXPECT_EQ(samples[0], samples[1]);
+    for (std::size_t k = 0; k < imgs[0].size(); ++k) ASSERT_EQ(imgs[0][k], imgs[1][k]) << engine::method_name(m) << " step " << k;
+  }
+}
+
+TEST(Renderers, EmptySpaceCostsNoCellsAndCloneIsIndependent) {
+  auto v = shells(7, {24, 20, 16});
+  const World w = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), {});
+  auto r = engine::make_renderer(engine::Method::vp, *w.scene, w.base, plane(8));
+  engine::Counters c;
+  r->render(c);
+  const auto img = r->image();
+  std::size_t covered = 0;
+  for (const auto& p : img) covered += p.a > 0.0f;
+  // Cells are held for covered pixels only: 2 bytes a cell, 64 a pixel.
+  std::size_t cells = 0;
+  for (const auto& [name, b] : r->bytes().parts)
+    if (name == "cells") cells = b;
+  EXPECT_EQ(cells, covered * 64 * 2);
+  auto copy = r->clone();
+  engine::OpacityEdit e;
+  e.region = {0, 0, 24, 20, nullptr};
+  e.factor = 0.0;
+  copy->edit(e, c);
+  EXPECT_EQ(r->image(), img);
+  for (const auto& p : copy->image()) EXPECT_EQ(p, glm::vec4(0.0f));
+  EXPECT_THROW(r->edit(engine::OpacityEdit{{0, 0, 25, 20, nullptr}, {}, 0, UINT32_MAX, 0.5}, c), std::invalid_argument);
+  engine::Refinement bad;
+  bad.region = {0, 0, 4, 4, nullptr};
+  bad.level = 1;  // not finer than the base
+  EXPECT_THROW(r->refine(bad, c), std::invalid_argument);
+}
