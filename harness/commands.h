@@ -11,5 +11,6 @@ int cmd_info(Args& args);
 int cmd_compress(Args& args);
 int cmd_stability(Args& args);
 int cmd_render(Args& args);
+int cmd_protocol(Args& args);
 
 }  // namespace vplane::harness

@@ -21,8 +21,10 @@ const Entry entries[] = {
     {"info", "dims, spacing, value range and voxels per class of a volume", vplane::harness::cmd_info},
     {"compress", "average pairs of voxels along one axis (the paper's preparation)",
      vplane::harness::cmd_compress},
-    {"render", "shaded parallel ray cast, exact or on the virtual plane, to an image",
+    {"render", "one shaded ray-cast image by one renderer (exact, vp, sb, sb-array)",
      vplane::harness::cmd_render},
+    {"protocol", "run an exploration protocol on several renderers side by side",
+     vplane::harness::cmd_protocol},
     {"stability", "numerical stability report of the virtual plane's tools",
      vplane::harness::cmd_stability},
 };

@@ -9,6 +9,8 @@ harness_sources = files(
   'image_io.cpp',
   'options.cpp',
   'scene_setup.cpp',
+  'protocol.cpp',
+  'cmd_protocol.cpp',
 )
 vplane_exe = executable('vplane', harness_sources,
   include_directories : top_inc,

@@ -210,6 +210,75 @@ bad "render bad --rate" "--rate" render sloth.vdb --rate 65 --out bad.png
 bad "render bad --method" "--method" render sloth.vdb --method magic --out bad.png
 bad "render unknown image format" bad.xyz render sloth.vdb --out bad.xyz
 bad "render missing directory" no/dir/bad.png render sloth.vdb --out no/dir/bad.png
+for m in sb sb-array; do
+  ok "render $m" render --volume sloth.vdb --method $m --compress z --out r.exr --stats r.json &&
+    expect_stdout "render $m matches exact" "rmse 0.000000"
+  if /usr/bin/python3 -c "import json,sys; d=json.load(open('r.json')); sys.exit(0 if all(k in d for k in ('seconds','samples','cells_written','bytes','peak_rss')) else 1)"; then
+    passed=$((passed + 1)); else fail "render $m: --stats lacks keys"; fi
+  if oiiotool --info -v r.exr 2>/dev/null | grep -q "float"; then passed=$((passed + 1)); else fail "render $m: EXR is not float"; fi
+  rm -f r.exr r.json
+done
+ok "render persp" render sloth.vdb --camera persp --size 64x48 --eye 64,98,-200 --method vp --out p.png && rm -f p.png
+ok "render ortho" render sloth.vdb --camera ortho --size 40x60 --view 1,0,0.2 --method exact --out o.png && rm -f o.png
+bad "render bad --step" "--step" render sloth.vdb --step 0 --out bad.png
+bad "render negative --step" "--step" render sloth.vdb --step -1 --out bad.png
+bad "render rate 1" "--rate" render sloth.vdb --method vp --rate 1 --out bad.png
+bad "render zero size" "--size" render sloth.vdb --camera persp --size 0x10 --out bad.png
+bad "render huge size" "more than this machine" render sloth.vdb --camera persp --size 65535x65535 --method vp --out bad.png
+bad "render size on ortho-z" "--size" render sloth.vdb --size 10x10 --out bad.png
+bad "render bad camera" "--camera" render sloth.vdb --camera fisheye --out bad.png
+bad "render bad view" "--view" render sloth.vdb --camera ortho --view 1,0 --out bad.png
+bad "render view parallel to up" "up" render sloth.vdb --camera ortho --view 0,1,0 --out bad.png
+bad "render bad compress" "compress" render sloth.vdb --compress w --out bad.png
+
+# protocol: the four-step exploration on a small volume, and its bad input.
+cat > proto.json <<'JSON'
+{"volume": "sloth.vdb", "camera": "ortho-z", "rate": 8, "runs": 2,
+ "methods": ["vp", "sb", "sb-array", "exact"],
+ "steps": [
+  {"name": "initial", "op": "render", "compress": {"axis": "z", "factor": 2}},
+  {"name": "reduction", "op": "reduce", "classes": ["skin", "fat"], "region": [0, 60, 128, 140], "factor": 0.0},
+  {"name": "intensification", "op": "intensify", "classes": ["heart"], "region": [30, 70, 100, 130], "factor": 3.0},
+  {"name": "refinement", "op": "refine", "region": [30, 70, 100, 130], "depth": [0, 40], "to": "full"}]}
+JSON
+ok "protocol" protocol proto.json --out demo 2>/dev/null
+header="step,method,median_s,min_s,max_s,runs,samples,cells_written,bytes,rmse,max_abs_error"
+if [ "$(head -c ${#header} demo/steps.csv)" = "$header" ] && [ "$(wc -l <demo/steps.csv)" -eq 17 ]; then
+  passed=$((passed + 1)); else fail "protocol: steps.csv header or rows: $(head -3 demo/steps.csv)"; fi
+for s in initial reduction intensification refinement; do
+  for m in vp sb sb-array exact; do
+    [ -s "demo/$s-$m.exr" ] && [ -s "demo/$s-$m.png" ] || fail "protocol: demo/$s-$m.exr/.png missing"
+  done
+done
+# sb and sb-array equal exact at every step; vp's error is small.
+if awk -F, 'NR > 1 && ($2 == "sb" || $2 == "sb-array") && $11 > 2e-6 { bad = 1 } NR > 1 && $2 == "vp" && $11 > 0.1 { bad = 1 } END { exit bad }' demo/steps.csv; then
+  passed=$((passed + 1)); else fail "protocol: errors against exact too large: $(cat demo/steps.csv)"; fi
+rm -rf demo proto.json
+bad_protocol() {  # NAME MUST_NAME JSON
+  printf '%s' "$3" >p.json
+  bad "$1" "$2" protocol p.json --out pout
+  rm -f p.json
+}
+steps='"steps": [{"op": "render"}]'
+bad_protocol "protocol unknown method" "magic" '{"volume": "sloth.vdb", "methods": ["magic"], '"$steps"'}'
+bad_protocol "protocol unknown op" "twirl" '{"volume": "sloth.vdb", "methods": ["vp"], "steps": [{"op": "render"}, {"op": "twirl"}]}'
+bad_protocol "protocol unknown class" "bogus" '{"volume": "sloth.vdb", "methods": ["vp"], "steps": [{"op": "render"}, {"op": "reduce", "classes": ["bogus"], "factor": 0.5}]}'
+bad_protocol "protocol region outside" "outside" '{"volume": "sloth.vdb", "methods": ["vp"], "steps": [{"op": "render"}, {"op": "reduce", "region": [0, 0, 129, 10], "factor": 0.5}]}'
+bad_protocol "protocol rate 65" "rate" '{"volume": "sloth.vdb", "rate": 65, "methods": ["vp"], '"$steps"'}'
+bad_protocol "protocol rate 1" "rate" '{"volume": "sloth.vdb", "rate": 1, "methods": ["vp"], '"$steps"'}'
+bad_protocol "protocol step 0" "step" '{"volume": "sloth.vdb", "step": 0, "methods": ["vp"], '"$steps"'}'
+bad_protocol "protocol zero size" "size" '{"volume": "sloth.vdb", "camera": {"type": "persp", "size": [0, 10]}, "methods": ["vp"], '"$steps"'}'
+bad_protocol "protocol huge size" "more than this machine" '{"volume": "sloth.vdb", "camera": {"type": "persp", "size": [65535, 65535]}, "methods": ["vp"], '"$steps"'}'
+bad_protocol "protocol missing volume" "missing.vdb" '{"volume": "missing.vdb", "methods": ["vp"], '"$steps"'}'
+echo "not a volume" >junk.vdb
+bad_protocol "protocol unreadable volume" "junk.vdb" '{"volume": "junk.vdb", "methods": ["vp"], '"$steps"'}'
+rm -f junk.vdb
+bad_protocol "protocol not json" "p.json" '{"volume": '
+bad_protocol "protocol refine without compress" "nothing to refine" '{"volume": "sloth.vdb", "methods": ["vp"], "steps": [{"op": "render"}, {"op": "refine"}]}'
+bad_protocol "protocol reduce factor 2" "factor" '{"volume": "sloth.vdb", "methods": ["vp"], "steps": [{"op": "render"}, {"op": "reduce", "factor": 2}]}'
+bad_protocol "protocol render not first" "first" '{"volume": "sloth.vdb", "methods": ["vp"], "steps": [{"op": "reduce", "factor": 0.5}]}'
+bad_protocol "protocol unknown key" "colour" '{"volume": "sloth.vdb", "colour": 1, "methods": ["vp"], '"$steps"'}'
+bad "protocol missing file" nothere.json protocol nothere.json --out pout
 
 echo "$passed passed, $failures failed"
 [ "$failures" -eq 0 ]
