@@ -9,7 +9,7 @@ namespace vplane::engine {
 // Defined next to each renderer.
 std::unique_ptr<Renderer> make_exact_renderer(const Scene&, const SceneState&);
 std::unique_ptr<Renderer> make_vp_renderer(const Scene&, const SceneState&, const PlaneConfig&);
-std::unique_ptr<Renderer> make_sb_renderer(const Scene&, const SceneState&, bool array);
+std::unique_ptr<Renderer> make_sb_renderer(const Scene&, const SceneState&, bool array, Keep keep);
 
 std::string_view method_name(Method m) {
   switch (m) {
@@ -94,8 +94,8 @@ std::unique_ptr<Renderer> make_renderer(Method m, const Scene& scene, const Scen
   switch (m) {
     case Method::exact: return make_exact_renderer(scene, state);
     case Method::vp: return make_vp_renderer(scene, state, options.plane);
-    case Method::sb: return make_sb_renderer(scene, state, false);
-    case Method::sb_array: return make_sb_renderer(scene, state, true);
+    case Method::sb: return make_sb_renderer(scene, state, false, options.sb_samples);
+    case Method::sb_array: return make_sb_renderer(scene, state, true, options.sb_samples);
   }
   throw std::invalid_argument("renderer: unknown method");
 }

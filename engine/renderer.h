@@ -5,8 +5,10 @@
 //             (what a transfer-function change costs in today's tools);
 //   vp        the virtual plane with its tools (engine/virtual_plane.h);
 //   sb        the sample buffer of Ke and Chang (1993) as the paper built it:
-//             a linked list of sample nodes per ray; an edit changes node
-//             opacities and recomposites the list front to back;
+//             a linked list of sample nodes per ray, one for every sample
+//             (transparent ones too, unless asked for visible ones only); an
+//             edit changes node opacities and recomposites the list front to
+//             back;
 //   sb-array  the same algorithm on one contiguous array per ray.
 //
 // Every renderer keeps its own SceneState: edits and refinements apply
@@ -77,6 +79,9 @@ class Renderer {
 
 struct RendererOptions {
   PlaneConfig plane;  // vp: rate, layout, policy, path (width/height from the scene)
+  // sb, sb-array: a node for every sample along the ray, as the paper's
+  // baseline (all), or for the visible samples only.
+  Keep sb_samples = Keep::all;
 };
 
 std::unique_ptr<Renderer> make_renderer(Method method, const Scene& scene, const SceneState& state,

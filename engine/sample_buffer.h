@@ -10,8 +10,10 @@
 //
 // Colours are kept as floats (the paper's nodes kept 8-bit colours), so the
 // sample buffer's image equals the exact composite to float round-off.
-// Transparent samples are left out by both this and the virtual plane: an
-// edit can never make them visible (0 * factor = 0).
+// As the paper's baseline, a ray holds a node for every sample along it,
+// transparent ones too (Keep::all); with Keep::visible it holds only the
+// visible ones, as the virtual plane does (an edit can never make a
+// transparent sample visible: 0 * factor = 0).
 #pragma once
 
 #include <cstddef>

@@ -14,7 +14,8 @@ namespace {
 template <class Store>
 class SbRenderer final : public Renderer {
  public:
-  SbRenderer(const Scene& scene, const SceneState& state, Method m) : Renderer(scene, state), method_(m) {}
+  SbRenderer(const Scene& scene, const SceneState& state, Method m, Keep keep)
+      : Renderer(scene, state), method_(m), keep_(keep) {}
 
   Method method() const override { return method_; }
 
@@ -28,7 +29,7 @@ class SbRenderer final : public Renderer {
       thread_local std::vector<Sample> s;
       s.clear();
       const std::size_t i = index(x, y);
-      ends_[i] = scene_.walk(state_, x, y, 0, 0.0, s, c);
+      ends_[i] = scene_.walk(state_, x, y, 0, 0.0, s, c, keep_);
       if (s.empty()) return;
       c.nodes_visited += store_.append(i, s);
       ExactCompositor comp;
@@ -75,7 +76,7 @@ class SbRenderer final : public Renderer {
       if (runs.empty()) return;
       for (const KeySpan& k : runs) {
         fine.clear();
-        scene_.walk_range(state_, x, y, k.lo, k.hi, fine, c);
+        scene_.walk_range(state_, x, y, k.lo, k.hi, fine, c, keep_);
         c.nodes_visited += store_.replace(i, k.lo, k.hi, fine);
       }
       ExactCompositor comp;
@@ -116,7 +117,7 @@ class SbRenderer final : public Renderer {
     if (e.terminated && !stopped) {
       thread_local std::vector<Sample> s;
       s.clear();
-      e = scene_.walk(state_, x, y, e.next, comp.log_transmittance(), s, c);
+      e = scene_.walk(state_, x, y, e.next, comp.log_transmittance(), s, c, keep_);
       ++c.continued;
       if (!s.empty()) {
         c.nodes_visited += store_.append(i, s);
@@ -127,6 +128,7 @@ class SbRenderer final : public Renderer {
   }
 
   Method method_;
+  Keep keep_;
   Store store_;
   std::vector<RayEnd> ends_;
   std::vector<glm::vec4> image_;
@@ -134,9 +136,9 @@ class SbRenderer final : public Renderer {
 
 }  // namespace
 
-std::unique_ptr<Renderer> make_sb_renderer(const Scene& scene, const SceneState& state, bool array) {
-  if (array) return std::make_unique<SbRenderer<NodeArray>>(scene, state, Method::sb_array);
-  return std::make_unique<SbRenderer<NodeList>>(scene, state, Method::sb);
+std::unique_ptr<Renderer> make_sb_renderer(const Scene& scene, const SceneState& state, bool array, Keep keep) {
+  if (array) return std::make_unique<SbRenderer<NodeArray>>(scene, state, Method::sb_array, keep);
+  return std::make_unique<SbRenderer<NodeList>>(scene, state, Method::sb, keep);
 }
 
 }  // namespace vplane::engine

@@ -204,7 +204,13 @@ bool Scene::brick_transparent(const Level& lv, const glm::dvec3& p, double& t_ex
 }
 
 RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
-                    bool terminate, std::vector<Sample>& out, Counters& counters) const {
+                    bool terminate, Keep keep, std::vector<Sample>& out, Counters& counters) const {
+  auto zero = [&](std::uint32_t key) {
+    Sample z;
+    z.class_id = no_class;
+    z.id = key;
+    out.push_back(z);
+  };
   const Ray ray = camera_.ray(x, y);
   if (!ray.hits()) return {from, false};
   bool refined = false;
@@ -247,23 +253,30 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
         next = hi;
       }
       counters.skipped += (next - j) / static_cast<std::uint32_t>(f);
+      if (keep == Keep::all)
+        for (std::uint32_t k = j; k < next; k += static_cast<std::uint32_t>(f))
+          if ((double(k) + 0.5 * f) * step_world_ < ray.t1) zero(k);
       j = next;
       continue;
     }
     ++counters.samples;
     Sample s;
+    bool visible = false;
     if (sample(lv, p, ray.dir, s)) {
       s.id = j;
       s.opacity = edited_opacity(state, x, y, s.class_id, j, s.opacity);
-      if (s.opacity > 0.0) {
-        out.push_back(s);
-        ++counters.composited;
-        log_t += std::log1p(-s.opacity);
-        if (terminate && log_t < stop_) {
-          ++counters.terminated;
-          return {j + static_cast<std::uint32_t>(f), true};
-        }
+      visible = s.opacity > 0.0;
+    }
+    if (visible) {
+      out.push_back(s);
+      ++counters.composited;
+      log_t += std::log1p(-s.opacity);
+      if (terminate && log_t < stop_) {
+        ++counters.terminated;
+        return {j + static_cast<std::uint32_t>(f), true};
       }
+    } else if (keep == Keep::all) {
+      zero(j);
     }
     j += static_cast<std::uint32_t>(f);
   }
@@ -271,13 +284,13 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
 }
 
 RayEnd Scene::walk(const SceneState& state, int x, int y, std::uint32_t from, double log_t, std::vector<Sample>& out,
-                   Counters& counters) const {
-  return march(state, x, y, from, UINT32_MAX, log_t, true, out, counters);
+                   Counters& counters, Keep keep) const {
+  return march(state, x, y, from, UINT32_MAX, log_t, true, keep, out, counters);
 }
 
 void Scene::walk_range(const SceneState& state, int x, int y, std::uint32_t lo, std::uint32_t hi,
-                       std::vector<Sample>& out, Counters& counters) const {
-  march(state, x, y, lo, hi, 0.0, false, out, counters);
+                       std::vector<Sample>& out, Counters& counters, Keep keep) const {
+  march(state, x, y, lo, hi, 0.0, false, keep, out, counters);
 }
 
 }  // namespace vplane::engine

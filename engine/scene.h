@@ -97,6 +97,13 @@ struct Refinement {
   int level = 0;
 };
 
+// Which samples a walk hands out: the visible ones (what the compositors
+// and the virtual plane need), or every position along the ray, transparent
+// ones as zero-opacity samples of class `no_class` (the sample buffer as
+// Ke and Chang and the paper built it: a node for every sample).
+enum class Keep : std::uint8_t { visible, all };
+inline constexpr std::uint8_t no_class = 255;
+
 struct SceneState {
   int base = 0;  // the level the initial image samples
   std::vector<OpacityEdit> edits;
@@ -135,10 +142,10 @@ class Scene {
   // `out` and stops after the one that brings the transmittance below the
   // termination threshold. Samples carry their edited opacities.
   RayEnd walk(const SceneState& state, int x, int y, std::uint32_t from, double log_t, std::vector<Sample>& out,
-              Counters& counters) const;
+              Counters& counters, Keep keep = Keep::visible) const;
   // The samples of the segments with keys in [lo, hi), no termination.
   void walk_range(const SceneState& state, int x, int y, std::uint32_t lo, std::uint32_t hi,
-                  std::vector<Sample>& out, Counters& counters) const;
+                  std::vector<Sample>& out, Counters& counters, Keep keep = Keep::visible) const;
   // The level and key of the segment containing key j for pixel (x, y).
   struct Segment {
     std::uint32_t key;
@@ -168,7 +175,7 @@ class Scene {
   // Walks segments of keys [from, hi) front to back; `terminate` enables the
   // early stop. The shared body of walk and walk_range.
   RayEnd march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
-               bool terminate, std::vector<Sample>& out, Counters& counters) const;
+               bool terminate, Keep keep, std::vector<Sample>& out, Counters& counters) const;
   bool sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s) const;
   float value(const Level& lv, const glm::dvec3& p) const;
   bool brick_transparent(const Level& lv, const glm::dvec3& p, double& t_exit, const Ray& ray, double t) const;

@@ -20,9 +20,11 @@ inline double opacity_of_log_transmittance(double log_t) {
 // transmittance sums to log_t, round(N (1 - T)) cells are filled. Each count
 // is within 1/2 of the exact one, at every depth.
 inline int carry_filled(double log_t, int cells) {
-  const double f = opacity_of_log_transmittance(log_t);
-  const double c = std::floor(f * cells + 0.5);
-  return c <= 0.0 ? 0 : (c >= cells ? cells : static_cast<int>(c));
+  const double f = opacity_of_log_transmittance(log_t);  // in [0, 1]
+  // f * cells + 1/2 >= 1/2: truncation is the floor (and cheaper than
+  // std::floor on the x86-64 baseline, which lacks roundsd).
+  const int c = static_cast<int>(f * cells + 0.5);
+  return c >= cells ? cells : c;
 }
 
 // The paper's rounding: of `cells` candidates, a sample of fraction f takes

@@ -338,7 +338,8 @@ class PlaneT final : public VirtualPlane::Impl {
     EditStats st;
     Pixel* p = find(x, y);
     if (!p || in.empty()) return st;
-    std::vector<std::pair<std::size_t, double>> edits;
+    std::vector<std::pair<std::size_t, double>>& edits = scratch().edits;
+    edits.clear();
     for (const auto& [id, o] : in) {
       const std::int64_t j = index_of(*p, id);
       if (j < 0) throw std::invalid_argument("virtual plane: no sample with that id in the pixel");
@@ -564,6 +565,9 @@ class PlaneT final : public VirtualPlane::Impl {
   // edited concurrently (a pixel touches nothing but its own memory).
   struct Scratch {
     std::vector<int> cand, idx;
+    std::vector<int> target, offset, cursor, owned, vac, pool, rest;  // carry rebalance
+    std::vector<std::uint8_t> mark, is_pref;
+    std::vector<std::pair<std::size_t, double>> edits;
   };
   static Scratch& scratch() {
     thread_local Scratch s;
@@ -620,23 +624,6 @@ class PlaneT final : public VirtualPlane::Impl {
     L::shift_indices(p, a + 1, -1);
   }
 
-  // Owned cells of samples [a, n) as (sample, cell), grouped by sample and
-  // in path order within a group, and the vacant cells in path order.
-  void collect(const Pixel& p, std::size_t a, std::vector<std::pair<std::size_t, int>>& owned,
-               std::vector<int>& vac) const {
-    owned.clear();
-    vac.clear();
-    for (int pos = 0; pos < path.cells(); ++pos) {
-      const int c = path.cell(pos);
-      const std::int64_t j = L::owner(p, c);
-      if (j < 0)
-        vac.push_back(c);
-      else if (static_cast<std::size_t>(j) >= a)
-        owned.emplace_back(static_cast<std::size_t>(j), c);
-    }
-    std::stable_sort(owned.begin(), owned.end(), [](const auto& u, const auto& v) { return u.first < v.first; });
-  }
-
   // Takes `r` cells from `pool` (path order) for sample j; the rest stay.
   std::size_t take_from(Pixel& p, std::vector<int>& pool, int r, std::size_t j) {
     pick(config.path, true, static_cast<int>(pool.size()), r, scratch().idx);
@@ -661,11 +648,11 @@ class PlaneT final : public VirtualPlane::Impl {
     st.samples += edits.size();
     if (config.policy == Policy::carry) {
       for (const auto& [j, o] : edits) p.samples[j].opacity = static_cast<float>(o);
-      rebalance_carry(p, edits.front().first, st);
+      rebalance_carry(p, edits.front().first, st);  // also sums log_t
     } else {
       for (const auto& [j, o] : edits) paper_set_opacity(p, j, static_cast<float>(o), st);
+      recompute_log_t(p);
     }
-    recompute_log_t(p);
     finish_edit(p, x, y, old_vacant, st);
   }
 
@@ -682,20 +669,27 @@ class PlaneT final : public VirtualPlane::Impl {
   // into a pool (plus vacant cells if the pixel fills up more), and the
   // samples short of cells take from the pool front to back: freed cells
   // flow through the samples behind, as the paper's reduction prescribes.
+  // Sets p.log_t to the sum over all samples (as recompute_log_t would).
   void rebalance_carry(Pixel& p, std::size_t a, EditStats& st, const std::vector<int>& preferred = {}) {
     const int n = path.cells();
     double l = 0.0;
     for (std::size_t j = 0; j < a; ++j) l += std::log1p(-double(p.samples[j].opacity));
     int prev = carry_filled(l, n);
-    std::vector<int> target(p.samples.size() - a);
+    std::vector<int>& target = scratch().target;
+    target.resize(p.samples.size() - a);
     int new_filled = prev;
+    bool change = false;
     for (std::size_t j = a; j < p.samples.size(); ++j) {
       l += std::log1p(-double(p.samples[j].opacity));
       const int c = carry_filled(l, n);
       target[j - a] = c - prev;
+      change = change || target[j - a] != p.samples[j].count;
       prev = c;
       new_filled = c;
     }
+    p.log_t = l;
+    // Counts already right (an edit too small to move a cell): nothing to do.
+    if (!change && new_filled == p.filled) return;
     apply_counts(p, a, target, new_filled, st, preferred);
   }
 
@@ -703,48 +697,79 @@ class PlaneT final : public VirtualPlane::Impl {
   // when it fills up, e.g. the cells of a refined sample for its B's.
   void apply_counts(Pixel& p, std::size_t a, const std::vector<int>& target, int new_filled, EditStats& st,
                     const std::vector<int>& preferred = {}) {
-    std::vector<std::pair<std::size_t, int>> owned;
-    std::vector<int> vac, pool, group;
-    collect(p, a, owned, vac);
-    for (std::size_t g = 0; g < owned.size();) {
-      const std::size_t j = owned[g].first;
-      group.clear();
-      for (; g < owned.size() && owned[g].first == j; ++g) group.push_back(owned[g].second);
-      const int have = static_cast<int>(group.size()), want = target[j - a];
+    Scratch& s = scratch();
+    const int n = path.cells();
+    const std::size_t m = p.samples.size() - a;
+    // The cells of samples [a, n), bucketed by sample, each bucket in path
+    // order (counting sort on the known counts); vacant cells in path order.
+    s.offset.assign(m + 1, 0);
+    for (std::size_t k = 0; k < m; ++k) s.offset[k + 1] = s.offset[k] + p.samples[a + k].count;
+    s.owned.resize(static_cast<std::size_t>(s.offset[m]));
+    s.cursor.assign(s.offset.begin(), s.offset.end() - 1);
+    s.vac.clear();
+    for (int pos = 0; pos < n; ++pos) {
+      const int c = path.cell(pos);
+      const std::int64_t j = L::owner(p, c);
+      if (j < 0)
+        s.vac.push_back(c);
+      else if (static_cast<std::size_t>(j) >= a)
+        s.owned[static_cast<std::size_t>(s.cursor[static_cast<std::size_t>(j) - a]++)] = c;
+    }
+    // Cells entering the pool are marked; the pool is then read in path order.
+    s.mark.assign(static_cast<std::size_t>(n), 0);
+    for (std::size_t k = 0; k < m; ++k) {
+      const int have = p.samples[a + k].count, want = target[k];
       if (have <= want) continue;
-      pick(config.path, false, have, have - want, scratch().idx);
-      for (int i : scratch().idx) {
-        const int c = group[static_cast<std::size_t>(i)];
+      pick(config.path, false, have, have - want, s.idx);
+      for (int i : s.idx) {
+        const int c = s.owned[static_cast<std::size_t>(s.offset[k] + i)];
         L::vacate(p, c);
-        pool.push_back(c);
+        s.mark[static_cast<std::size_t>(c)] = 1;
       }
-      p.samples[j].count = static_cast<std::uint16_t>(want);
-      st.cells_written += scratch().idx.size();
+      p.samples[a + k].count = static_cast<std::uint16_t>(want);
+      st.cells_written += s.idx.size();
     }
     if (new_filled > p.filled) {
       int need = new_filled - p.filled;
+      const std::vector<int>* vac = &s.vac;
       if (!preferred.empty()) {
-        pick(config.path, true, static_cast<int>(preferred.size()), need, scratch().idx);
-        for (int i : scratch().idx) pool.push_back(preferred[static_cast<std::size_t>(i)]);
-        need -= static_cast<int>(scratch().idx.size());
+        pick(config.path, true, static_cast<int>(preferred.size()), need, s.idx);
+        for (int i : s.idx) s.mark[static_cast<std::size_t>(preferred[static_cast<std::size_t>(i)])] = 1;
+        need -= static_cast<int>(s.idx.size());
         if (need > 0) {
-          std::vector<char> is_pref(static_cast<std::size_t>(path.cells()), 0);
-          for (int c : preferred) is_pref[static_cast<std::size_t>(c)] = 1;
-          std::vector<int> rest;
-          for (int c : vac)
-            if (!is_pref[static_cast<std::size_t>(c)]) rest.push_back(c);
-          vac.swap(rest);
+          s.rest.clear();
+          s.is_pref.assign(static_cast<std::size_t>(n), 0);
+          for (int c : preferred) s.is_pref[static_cast<std::size_t>(c)] = 1;
+          for (int c : s.vac)
+            if (!s.is_pref[static_cast<std::size_t>(c)]) s.rest.push_back(c);
+          vac = &s.rest;
         }
       }
       if (need > 0) {
-        pick(config.path, true, static_cast<int>(vac.size()), need, scratch().idx);
-        for (int i : scratch().idx) pool.push_back(vac[static_cast<std::size_t>(i)]);
+        pick(config.path, true, static_cast<int>(vac->size()), need, s.idx);
+        for (int i : s.idx) s.mark[static_cast<std::size_t>((*vac)[static_cast<std::size_t>(i)])] = 1;
       }
     }
-    std::sort(pool.begin(), pool.end(), [&](int u, int v) { return path.position(u) < path.position(v); });
-    for (std::size_t k = 0; k < target.size() && !pool.empty(); ++k) {
-      const int have = p.samples[a + k].count;
-      if (have < target[k]) st.cells_written += take_from(p, pool, target[k] - have, a + k);
+    s.pool.clear();
+    for (int pos = 0; pos < n; ++pos)
+      if (s.mark[static_cast<std::size_t>(path.cell(pos))]) s.pool.push_back(path.cell(pos));
+    if (config.path == PathKind::bayer) {
+      // The Bayer path takes the first cells of a pool: consume it from the front.
+      std::size_t head = 0;
+      for (std::size_t k = 0; k < target.size() && head < s.pool.size(); ++k) {
+        const int have = p.samples[a + k].count;
+        if (have >= target[k]) continue;
+        const std::size_t r = std::min<std::size_t>(static_cast<std::size_t>(target[k] - have), s.pool.size() - head);
+        for (std::size_t i = 0; i < r; ++i) L::assign(p, s.pool[head + i], a + k);
+        p.samples[a + k].count = static_cast<std::uint16_t>(have + static_cast<int>(r));
+        head += r;
+        st.cells_written += r;
+      }
+    } else {
+      for (std::size_t k = 0; k < target.size() && !s.pool.empty(); ++k) {
+        const int have = p.samples[a + k].count;
+        if (have < target[k]) st.cells_written += take_from(p, s.pool, target[k] - have, a + k);
+      }
     }
     p.filled = static_cast<std::uint16_t>(new_filled);
   }

@@ -110,7 +110,7 @@ int cmd_protocol(Args& args) {
   SceneSetup setup = make_scene(vol, std::move(tf), p.camera, p.steps[0].compress, p.scene, p.path);
   const engine::Scene& scene = *setup.scene;
   const std::vector<ResolvedStep> steps = resolve_steps(p, scene, setup.state);
-  for (engine::Method m : p.methods) check_memory(scene, m, p.plane, p.path);
+  for (engine::Method m : p.methods) check_memory(scene, m, p.plane, p.sb_samples, p.path);
   std::error_code ec;
   fs::create_directories(out, ec);
   if (ec || !fs::is_directory(out)) throw datasets::InputError(out, "cannot create the output directory");
@@ -120,6 +120,7 @@ int cmd_protocol(Args& args) {
 
   engine::RendererOptions ro;
   ro.plane = p.plane;
+  ro.sb_samples = p.sb_samples;
   std::vector<std::unique_ptr<engine::Renderer>> current(p.methods.size());
   // The truth for the errors, untimed, when exact is not among the methods.
   const bool has_exact = std::find(p.methods.begin(), p.methods.end(), engine::Method::exact) != p.methods.end();
@@ -190,7 +191,8 @@ int cmd_protocol(Args& args) {
   md << "# Protocol " << fs::path(p.path).filename().string() << "\n\n"
      << "Volume: " << vol_name << " (" << datasets::to_string(vol->dims()) << "); camera " << scene.camera().describe()
      << "; initial level " << scene.level(setup.state.base).name << "; virtual plane K = " << p.plane.rate << " ("
-     << engine::layout_name(p.plane.layout) << ", " << engine::policy_name(p.plane.policy) << "); sample step "
+     << engine::layout_name(p.plane.layout) << ", " << engine::policy_name(p.plane.policy) << "); sample buffers keep "
+     << (p.sb_samples == engine::Keep::all ? "every sample" : "the visible samples") << "; sample step "
      << p.scene.step << " voxel; early termination at T < " << p.scene.termination << "; " << p.runs
      << " runs per step, median seconds.\n\n"
      << "| step | method | median s | min s | max s | samples | cells written | nodes visited | bytes | rmse | max error |\n"

@@ -23,7 +23,7 @@
 namespace vplane::harness {
 
 int cmd_render(Args& args) {
-  std::vector<std::string> valued{"volume", "tf", "grid", "method", "out", "error", "stats", "compress"};
+  std::vector<std::string> valued{"volume", "tf", "grid", "method", "out", "error", "stats", "compress", "sb-samples"};
   for (const auto& o : scene_option_names()) valued.push_back(o);
   for (const auto& o : plane_option_names()) valued.push_back(o);
   args.accept(valued, {"no-shading"});
@@ -35,14 +35,16 @@ int cmd_render(Args& args) {
         "                     [--zoom Z] [--eye X,Y,Z] [--target X,Y,Z] [--fov DEG]\n"
         "                     [--step S] [--termination T] [--brick B] [--no-shading]\n"
         "                     [--rate K] [--layout compact|faithful] [--policy carry|paper] [--path bayer|scan]\n"
-        "                     [--error ERR.png] [--stats STATS.json]\n\n"
+        "                     [--sb-samples all|visible] [--error ERR.png] [--stats STATS.json]\n\n"
         "Shaded ray casting (trilinear, Blinn-Phong headlight, opacity corrected for the step).\n"
         "ortho-z: parallel rays along z, one per voxel column (the paper's set-up); ortho and\n"
         "persp take --size (default 256x256). Eye and target are in voxel coordinates.\n"
         "--compress z[:2] renders the volume averaged in pairs along that axis (the paper's\n"
         "coarse image). --method vp composites on a virtual plane of K x K cells per pixel;\n"
         "vp, sb and sb-array are measured against the exact image of the same scene, and\n"
-        "--error writes |image - exact| x 16. --termination: transmittance below which a ray\n"
+        "--error writes |image - exact| x 16. sb and sb-array keep a node for every sample\n"
+        "along the ray, as the paper's baseline (--sb-samples all, default) or for the visible\n"
+        "ones only. --termination: transmittance below which a ray\n"
         "stops (default 1e-4, 0 = never). --stats writes the counters as JSON. EXR output is\n"
         "linear float RGBA (premultiplied).\n");
     return 0;
@@ -70,11 +72,13 @@ int cmd_render(Args& args) {
       args.get("tf") ? datasets::TransferFunction::load(*args.get("tf")) : datasets::TransferFunction::sloth_default();
   SceneSetup setup = make_scene(vol, std::move(tf), cam, compress, so, file);
   const engine::Scene& scene = *setup.scene;
-  check_memory(scene, *method, pc, file);
+  const engine::Keep keep = parse_keep(args.get_or("sb-samples", "all"), args.command() + " --sb-samples");
+  check_memory(scene, *method, pc, keep, file);
   const int w = scene.width(), h = scene.height();
 
   engine::RendererOptions ro;
   ro.plane = pc;
+  ro.sb_samples = keep;
   auto r = engine::make_renderer(*method, scene, setup.state, ro);
   engine::Counters counters;
   const auto t0 = std::chrono::steady_clock::now();
@@ -99,6 +103,8 @@ int cmd_render(Args& args) {
                           {"nodes_visited", counters.nodes_visited},
                           {"bytes", bytes.total()}};
   for (const auto& [name, b] : bytes.parts) stats["bytes_parts"][name] = b;
+  if (*method == engine::Method::sb || *method == engine::Method::sb_array)
+    stats["sb_samples"] = keep == engine::Keep::all ? "all" : "visible";
   if (*method == engine::Method::vp) {
     stats["rate"] = pc.rate;
     stats["layout"] = engine::layout_name(pc.layout);

@@ -97,6 +97,12 @@ engine::PathKind parse_path(const std::string& s, const std::string& where) {
   throw datasets::InputError(where, "path must be bayer or scan, not '" + s + "'");
 }
 
+engine::Keep parse_keep(const std::string& s, const std::string& where) {
+  if (s == "all") return engine::Keep::all;
+  if (s == "visible") return engine::Keep::visible;
+  throw datasets::InputError(where, "sample-buffer samples must be all or visible, not '" + s + "'");
+}
+
 engine::PlaneConfig plane_config_from(const Args& a) {
   engine::PlaneConfig pc;
   pc.rate = static_cast<int>(a.get_int("rate", 8, 2, 64));

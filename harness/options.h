@@ -31,5 +31,6 @@ void parse_size(const std::string& text, const std::string& where, int& width, i
 engine::Layout parse_layout(const std::string& s, const std::string& where);
 engine::Policy parse_policy(const std::string& s, const std::string& where);
 engine::PathKind parse_path(const std::string& s, const std::string& where);
+engine::Keep parse_keep(const std::string& s, const std::string& where);  // all | visible
 
 }  // namespace vplane::harness

@@ -39,6 +39,7 @@ struct Protocol {
   CameraSpec camera;
   engine::SceneOptions scene;
   engine::PlaneConfig plane;
+  engine::Keep sb_samples = engine::Keep::all;
   int runs = 5;
   std::vector<engine::Method> methods;
   std::vector<ProtocolStep> steps;

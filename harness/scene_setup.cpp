@@ -64,8 +64,9 @@ std::string human_bytes(double b) {
 }
 
 void check_memory(const engine::Scene& scene, engine::Method method, const engine::PlaneConfig& plane,
-                  const std::string& where) {
+                  engine::Keep sb_samples, const std::string& where) {
   const double pixels = double(scene.width()) * double(scene.height());
+  const double depth = scene.camera().max_depth() / (scene.options().step * scene.camera().voxel()) + 1.0;
   double need = pixels * 16.0;  // an image
   switch (method) {
     case engine::Method::exact: break;
@@ -75,9 +76,12 @@ void check_memory(const engine::Scene& scene, engine::Method method, const engin
       break;
     }
     case engine::Method::sb:
-    // Lists grow with the visible samples, unknown before the render: count
-    // the per-pixel part and one node a pixel.
-    case engine::Method::sb_array: need += pixels * (8.0 + 8.0 + 32.0); break;
+    case engine::Method::sb_array:
+      // Every sample: a node per step along the longest ray (an upper bound:
+      // rays stop early or miss). Visible only: unknown before the render,
+      // so the per-pixel part and one node a pixel.
+      need += pixels * (8.0 + 8.0 + 48.0 * (sb_samples == engine::Keep::all ? depth : 1.0));
+      break;
   }
   const double phys = double(sysconf(_SC_PHYS_PAGES)) * double(sysconf(_SC_PAGESIZE));
   if (phys > 0 && need > phys)

@@ -47,10 +47,10 @@ SceneSetup make_scene(std::shared_ptr<const datasets::Volume> full, datasets::Tr
 
 // Refuses (InputError naming `where`) an image whose structures would need
 // more memory than the machine has, before anything is allocated. The vp
-// estimate assumes every pixel covered; sb lists grow with the visible
-// samples, so only their per-pixel part is checked.
+// estimate assumes every pixel covered, the sb one (every sample kept) a
+// node for every step of the longest ray.
 void check_memory(const engine::Scene& scene, engine::Method method, const engine::PlaneConfig& plane,
-                  const std::string& where);
+                  engine::Keep sb_samples, const std::string& where);
 
 // Peak resident set of this process so far, bytes.
 std::size_t peak_rss_bytes();

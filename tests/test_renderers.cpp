@@ -14,6 +14,7 @@
 #include "datasets/phantom.h"
 #include "datasets/transfer_function.h"
 #include "engine/renderer.h"
+#include "engine/sample_buffer.h"
 
 using namespace vplane;
 
@@ -156,8 +157,13 @@ void check_sequence(const World& w, const engine::RendererOptions& ro, std::uint
   auto vp = engine::make_renderer(engine::Method::vp, sc, w.base, ro);
   auto sb = engine::make_renderer(engine::Method::sb, sc, w.base);
   auto sa = engine::make_renderer(engine::Method::sb_array, sc, w.base);
+  engine::RendererOptions visible;
+  visible.sb_samples = engine::Keep::visible;
+  auto sbv = engine::make_renderer(engine::Method::sb, sc, w.base, visible);
+  auto sav = engine::make_renderer(engine::Method::sb_array, sc, w.base, visible);
+  const std::vector<engine::Renderer*> all{exact.get(), vp.get(), sb.get(), sa.get(), sbv.get(), sav.get()};
   engine::Counters c;
-  for (auto* r : {exact.get(), vp.get(), sb.get(), sa.get()}) r->render(c);
+  for (auto* r : all) r->render(c);
   const int n = ro.plane.rate * ro.plane.rate;
   const auto steps = random_steps(seed, sc.width(), sc.height(), 12);
   // The sequence must exercise what it claims to: covered pixels, edits
@@ -170,7 +176,7 @@ void check_sequence(const World& w, const engine::RendererOptions& ro, std::uint
       const Step& s = steps[k - 1];
       const auto before = vp->image();
       const auto exact_before = exact->image();
-      for (auto* r : {exact.get(), vp.get(), sb.get(), sa.get()}) {
+      for (auto* r : all) {
         engine::Counters ec;
         apply(*r, s, ec);
         if (r == vp.get() && s.refine) refined += ec.pixels;
@@ -192,10 +198,14 @@ void check_sequence(const World& w, const engine::RendererOptions& ro, std::uint
     EXPECT_LE(max_diff(b, e), 2e-6) << "sb step " << k;
     EXPECT_LE(max_diff(a, e), 2e-6) << "sb-array step " << k;
     EXPECT_EQ(b, a) << "sb and sb-array differ at step " << k;
+    EXPECT_EQ(sbv->image(), b) << "sb with visible samples only differs at step " << k;
+    EXPECT_EQ(sav->image(), b) << "sb-array with visible samples only differs at step " << k;
     if (k == steps.size()) {
       EXPECT_GE(changed, steps.size() / 3);
       EXPECT_GT(refined, 0u);
-      if (termination > 0.0) EXPECT_GT(continued, 0u);
+      if (termination > 0.0) {
+        EXPECT_GT(continued, 0u);
+      }
     }
     if (ro.plane.policy != engine::Policy::carry) continue;
     const double slack = termination > 0.0 ? termination + 1.0 / n : 0.0;
@@ -374,6 +384,40 @@ TEST(Renderers, ImagesAreIdenticalForOneAndTwoThreads) {
     }
     EXPECT_EQ(samples[0], samples[1]);
     for (std::size_t k = 0; k < imgs[0].size(); ++k) ASSERT_EQ(imgs[0][k], imgs[1][k]) << engine::method_name(m) << " step " << k;
+  }
+}
+
+TEST(Renderers, TheSampleBufferHoldsEverySampleAlongTheRay) {
+  auto v = shells(8);
+  engine::SceneOptions o;
+  o.termination = 0.0;
+  const World w = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o);
+  const std::size_t pixels = static_cast<std::size_t>(w.scene->width()) * w.scene->height();
+  for (auto keep : {engine::Keep::all, engine::Keep::visible}) {
+    engine::RendererOptions ro;
+    ro.sb_samples = keep;
+    auto sb = engine::make_renderer(engine::Method::sb, *w.scene, w.base, ro);
+    engine::Counters c;
+    sb->render(c);
+    std::size_t nodes = 0;
+    for (const auto& [name, b] : sb->bytes().parts)
+      if (name == "nodes") nodes = b / sizeof(engine::NodeList::Node);
+    // Coarse level: 32 / 2 samples along every ray; visible ones only: as composited.
+    if (keep == engine::Keep::all) {
+      EXPECT_EQ(nodes, pixels * 16);
+    } else {
+      EXPECT_EQ(nodes, c.composited);
+    }
+    // An edit walks every node of every ray in the region.
+    engine::OpacityEdit e;
+    e.region = {0, 0, 4, 4, nullptr};
+    e.factor = 0.5;
+    engine::Counters ec;
+    sb->edit(e, ec);
+    if (keep == engine::Keep::all) {
+      EXPECT_EQ(ec.nodes_visited, 16u * 16u);
+    }
+    EXPECT_EQ(ec.samples, 0u);
   }
 }
 
