@@ -1,7 +1,34 @@
 // Stable fractions of the refinement tool and the paper's newstp.
 #include "engine/tool_math.h"
 
+#include <algorithm>
+#include <bit>
+#include <cstdint>
+#include <limits>
+
 namespace vplane::engine {
+
+CarryTable::CarryTable(int cells) : n_(cells), u_(static_cast<std::size_t>(cells)) {
+  const auto bits = [](double d) { return std::bit_cast<std::uint64_t>(d); };
+  for (int k = 1; k <= n_; ++k) {
+    // Non-negative doubles order like their bit patterns.
+    std::uint64_t lo = bits(0.0), hi = bits(std::numeric_limits<double>::infinity());
+    while (hi - lo > 1) {
+      const std::uint64_t mid = lo + (hi - lo) / 2;
+      if (carry_filled(-std::bit_cast<double>(mid), n_) >= k)
+        hi = mid;
+      else
+        lo = mid;
+    }
+    u_[static_cast<std::size_t>(k - 1)] = std::bit_cast<double>(hi);
+  }
+}
+
+int CarryTable::count(double log_t) const {
+  const double u = -log_t;
+  if (!(u > 0.0)) return 0;
+  return static_cast<int>(std::upper_bound(u_.begin(), u_.end(), u) - u_.begin());
+}
 
 double composite_opacity(std::span<const double> o) {
   double l = 0.0;

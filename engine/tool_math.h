@@ -27,6 +27,29 @@ inline int carry_filled(double log_t, int cells) {
   return c >= cells ? cells : c;
 }
 
+// carry_filled without expm1: the exact thresholds of u = -log_t at which
+// each count is reached, found once per N by bisection over the doubles
+// (carry_filled is monotone in log_t), so count(l) == carry_filled(l, N)
+// bit for bit.
+class CarryTable {
+ public:
+  explicit CarryTable(int cells);
+  int cells() const { return n_; }
+  int count(double log_t) const;
+  // The same count, walking up from a count known not to exceed it (counts
+  // only grow along a ray): amortised O(1) per sample.
+  int count_from(double log_t, int at_least) const {
+    const double u = -log_t;
+    int c = at_least;
+    while (c < n_ && u_[static_cast<std::size_t>(c)] <= u) ++c;
+    return c;
+  }
+
+ private:
+  int n_;
+  std::vector<double> u_;  // u_[k - 1]: the smallest u with carry_filled(-u) >= k
+};
+
 // The paper's rounding: of `cells` candidates, a sample of fraction f takes
 // one every 1/f, i.e. floor(cells * f) of them, each sample on its own.
 inline int paper_share(int cells, double f) {

@@ -287,7 +287,9 @@ class PlaneT final : public VirtualPlane::Impl {
 
  public:
   explicit PlaneT(const PlaneConfig& c)
-      : Impl(c), pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height)) {}
+      : Impl(c),
+        carry_(c.policy == Policy::carry ? path.cells() : 0),
+        pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height)) {}
 
   std::size_t fill(int x, int y, std::span<const Sample> in) override {
     if (in.empty()) return 0;
@@ -311,7 +313,7 @@ class PlaneT final : public VirtualPlane::Impl {
       p.log_t += std::log1p(-o);
       const int vacant = n - p.filled;
       if (vacant == 0) continue;
-      const int take = config.policy == Policy::carry ? carry_filled(p.log_t, n) - p.filled
+      const int take = config.policy == Policy::carry ? carry_.count_from(p.log_t, p.filled) - p.filled
                                                       : paper_share(vacant, o);
       if (take <= 0) continue;
       const std::size_t j = p.samples.size() - 1;
@@ -560,6 +562,7 @@ class PlaneT final : public VirtualPlane::Impl {
   }
 
  private:
+  CarryTable carry_;  // the carry policy's counts (validate() checks them against carry_filled)
   std::vector<std::unique_ptr<Pixel>> pixels_;
   // Scratch, reused; per thread, so that distinct pixels can be filled and
   // edited concurrently (a pixel touches nothing but its own memory).
@@ -671,17 +674,16 @@ class PlaneT final : public VirtualPlane::Impl {
   // flow through the samples behind, as the paper's reduction prescribes.
   // Sets p.log_t to the sum over all samples (as recompute_log_t would).
   void rebalance_carry(Pixel& p, std::size_t a, EditStats& st, const std::vector<int>& preferred = {}) {
-    const int n = path.cells();
     double l = 0.0;
     for (std::size_t j = 0; j < a; ++j) l += std::log1p(-double(p.samples[j].opacity));
-    int prev = carry_filled(l, n);
+    int prev = carry_.count(l);
     std::vector<int>& target = scratch().target;
     target.resize(p.samples.size() - a);
     int new_filled = prev;
     bool change = false;
     for (std::size_t j = a; j < p.samples.size(); ++j) {
       l += std::log1p(-double(p.samples[j].opacity));
-      const int c = carry_filled(l, n);
+      const int c = carry_.count_from(l, prev);
       target[j - a] = c - prev;
       change = change || target[j - a] != p.samples[j].count;
       prev = c;

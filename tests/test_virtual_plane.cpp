@@ -460,3 +460,25 @@ TEST(VirtualPlane, BadIdsChangeNothing) {
     EXPECT_EQ(vp.validate(), "");
   }
 }
+
+TEST(CarryTable, CountsExactlyAsCarryFilled) {
+  std::mt19937_64 rng(5);
+  for (int n : {4, 16, 64, 256, 4096}) {
+    const vplane::engine::CarryTable t(n);
+    std::uniform_real_distribution<double> u(-40.0, 0.0), small(-1e-6, 0.0);
+    for (int i = 0; i < 20000; ++i) {
+      const double l = i % 4 == 0 ? small(rng) : (i % 4 == 1 ? -std::exp(u(rng)) : u(rng) * 0.2);
+      ASSERT_EQ(t.count(l), vplane::engine::carry_filled(l, n)) << "n " << n << " log_t " << l;
+      const int below = std::max(0, vplane::engine::carry_filled(l, n) - static_cast<int>(rng() % 3));
+      ASSERT_EQ(t.count_from(l, below), vplane::engine::carry_filled(l, n));
+    }
+    // At every threshold and one ulp either side.
+    for (int k = 1; k <= n; k += std::max(1, n / 64)) {
+      const double target = -std::log1p(-(k - 0.5) / n);
+      for (double l : {-target, std::nextafter(-target, 0.0), std::nextafter(-target, -1.0)})
+        ASSERT_EQ(t.count(l), vplane::engine::carry_filled(l, n)) << "n " << n << " k " << k;
+    }
+    EXPECT_EQ(t.count(0.0), 0);
+    EXPECT_EQ(t.count(-INFINITY), n);
+  }
+}
