@@ -45,7 +45,8 @@ void clip(Ray& r, const glm::dvec3& b) {
 
 glm::dvec3 unit_or_throw(const glm::dvec3& v, const char* what) {
   const double l = glm::length(v);
-  if (!(l > 1e-12) || !std::isfinite(l)) throw std::invalid_argument(std::string("camera: ") + what + " must be a non-zero vector");
+  if (!std::isfinite(l)) throw std::invalid_argument(std::string("camera: ") + what + " is too long (coordinates beyond 1e150)");
+  if (!(l > 1e-12)) throw std::invalid_argument(std::string("camera: ") + what + " must be a non-zero vector");
   return v / l;
 }
 

@@ -2,6 +2,7 @@
 // refinement of a pixel walks its whole list once, changing the selected
 // nodes and recompositing front to back.
 #include <memory>
+#include <stdexcept>
 
 #include "engine/compositor.h"
 #include "engine/renderer.h"
@@ -40,6 +41,7 @@ class SbRenderer final : public Renderer {
 
   void edit(const OpacityEdit& e, Counters& counters) override {
     check(e);
+    if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
     state_.edits.push_back(e);
     const int w = scene_.width();
     for_pixels(e.region.x0, e.region.y0, e.region.x1, e.region.y1, counters, [&](int x, int y, Counters& c) {
@@ -66,6 +68,7 @@ class SbRenderer final : public Renderer {
 
   void refine(const Refinement& r, Counters& counters) override {
     check(r);
+    if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
     const SceneState before = state_;
     state_.refinements.push_back(r);
     for_pixels(r.region.x0, r.region.y0, r.region.x1, r.region.y1, counters, [&](int x, int y, Counters& c) {

@@ -60,7 +60,8 @@ Scene::Scene(Camera camera, std::vector<LevelSpec> specs, datasets::TransferFunc
     lv.spec = s;
     lv.volume = s.volume.get();
     lv.inv_spacing = 1.0 / sp;
-    lv.opacity_ratio = step_world_ * s.factor / tf_.unit_distance();
+    // The transfer function's unit distance is in voxels, as the step is.
+    lv.opacity_ratio = options_.step * s.factor / tf_.unit_distance();
     levels_.push_back(std::move(lv));
   }
   const double max_key = camera_.max_depth() / step_world_ + 2.0 * specs.back().factor;

@@ -4,6 +4,7 @@
 // short of cells (the reduction tool's "continue this ray").
 #include <algorithm>
 #include <memory>
+#include <stdexcept>
 #include <optional>
 
 #include "engine/renderer.h"
@@ -35,6 +36,7 @@ class VpRenderer final : public Renderer {
 
   void edit(const OpacityEdit& e, Counters& counters) override {
     check(e);
+    if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
     state_.edits.push_back(e);
     const int w = config_.width;
     for_pixels(e.region.x0, e.region.y0, e.region.x1, e.region.y1, counters, [&](int x, int y, Counters& c) {
@@ -56,6 +58,7 @@ class VpRenderer final : public Renderer {
 
   void refine(const Refinement& r, Counters& counters) override {
     check(r);
+    if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
     const SceneState before = state_;
     state_.refinements.push_back(r);
     for_pixels(r.region.x0, r.region.y0, r.region.x1, r.region.y1, counters, [&](int x, int y, Counters& c) {

@@ -1,5 +1,6 @@
 #include "harness/protocol.h"
 
+#include <algorithm>
 #include <cmath>
 #include <filesystem>
 #include <fstream>
@@ -69,10 +70,10 @@ Protocol parse_protocol(const std::string& json_text, const std::string& path) {
   json j;
   try {
     j = json::parse(json_text);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {
     std::string m = e.what();
-    const auto k = m.find("parse error");
-    fail(p, "not valid JSON: " + (k == std::string::npos ? m : m.substr(k)));
+    const auto k = m.find("] ");
+    fail(p, "not valid JSON: " + (k == std::string::npos ? m : m.substr(k + 2)));
   }
   if (!j.is_object()) fail(p, "a protocol must be a JSON object");
   only_keys(p, j,
@@ -105,6 +106,12 @@ Protocol parse_protocol(const std::string& json_text, const std::string& path) {
       only_keys(p, c, {"type", "size", "view", "up", "zoom", "eye", "target", "fov"}, "camera");
       if (!c.contains("type")) fail(p, "camera: missing \"type\"");
       p.camera.kind = text(p, c["type"], "camera.type");
+      // Keys that the chosen camera would ignore are errors, not no-ops.
+      const std::set<std::string> ortho_keys{"type", "size", "view", "up", "zoom"}, persp_keys{"type", "size", "up", "eye", "target", "fov"};
+      const std::set<std::string> none{"type"};
+      const auto& applies = p.camera.kind == "ortho" ? ortho_keys : p.camera.kind == "persp" ? persp_keys : none;
+      for (auto it = c.begin(); it != c.end(); ++it)
+        if (!applies.count(it.key())) fail(p, "camera: \"" + it.key() + "\" does not apply to camera type " + p.camera.kind);
       if (c.contains("size")) {
         if (!c["size"].is_array() || c["size"].size() != 2) fail(p, "camera.size must be [width, height]");
         p.camera.width = static_cast<int>(integer(p, c["size"][0], "camera.size", 1, 65535));
@@ -114,6 +121,9 @@ Protocol parse_protocol(const std::string& json_text, const std::string& path) {
       if (c.contains("up")) p.camera.up = vec3(p, c["up"], "camera.up");
       if (c.contains("eye")) p.camera.eye = vec3(p, c["eye"], "camera.eye");
       if (c.contains("target")) p.camera.target = vec3(p, c["target"], "camera.target");
+      for (const auto& point : {p.camera.eye, p.camera.target})
+        if (point && (std::abs(point->x) > 1e9 || std::abs(point->y) > 1e9 || std::abs(point->z) > 1e9))
+          fail(p, "camera eye and target must lie within 1e9 voxels");
       if (c.contains("zoom")) p.camera.zoom = number(p, c["zoom"], "camera.zoom");
       if (c.contains("fov")) p.camera.fov = number(p, c["fov"], "camera.fov");
     } else {
@@ -131,6 +141,7 @@ Protocol parse_protocol(const std::string& json_text, const std::string& path) {
   if (j.contains("step")) {
     p.scene.step = number(p, j["step"], "step");
     if (!(p.scene.step > 0.0)) fail(p, "step must be > 0");
+    if (!(p.scene.step >= 1e-3 && p.scene.step <= 1e3)) fail(p, "step must be in [0.001, 1000] voxels");
   }
   if (j.contains("termination")) {
     p.scene.termination = number(p, j["termination"], "termination");
@@ -167,8 +178,10 @@ Protocol parse_protocol(const std::string& json_text, const std::string& path) {
     if (!s.contains("op")) fail(p, what + ": missing \"op\"");
     st.op = text(p, s["op"], what + ".op");
     st.name = s.contains("name") ? text(p, s["name"], what + ".name") : st.op + std::to_string(i);
-    if (st.name.empty() || st.name.find_first_of("/\\ \t,\"") != std::string::npos)
-      fail(p, what + ".name must be non-empty, without spaces, commas, quotes or slashes");
+    // Names become file names and CSV fields: letters, digits, '.', '_', '-'.
+    if (st.name.empty() || st.name.size() > 64 || st.name[0] == '.' ||
+        st.name.find_first_not_of("ABCDEFGHIJKLMNOPQRSTUVWXYZabcdefghijklmnopqrstuvwxyz0123456789._-") != std::string::npos)
+      fail(p, what + ".name must be 1 to 64 letters, digits, '.', '_' or '-', not starting with '.'");
     if (!names.insert(st.name).second) fail(p, what + ": step name '" + st.name + "' used twice");
     auto forbid = [&](const char* key) {
       if (s.contains(key)) fail(p, what + ": \"" + key + "\" does not apply to op " + st.op);
@@ -247,8 +260,10 @@ std::vector<ResolvedStep> resolve_steps(const Protocol& p, const engine::Scene& 
     }
     std::uint32_t lo = 0, hi = UINT32_MAX;
     if (s.depth) {
-      lo = static_cast<std::uint32_t>(std::llround((*s.depth)[0] / step));
-      hi = static_cast<std::uint32_t>(std::min(std::llround((*s.depth)[1] / step), (long long)INT32_MAX));
+      // In double, clamped to the depth keys' range before any cast.
+      auto key = [&](double d) { return static_cast<std::uint32_t>(std::clamp(std::round(d / step), 0.0, double(INT32_MAX))); };
+      lo = key((*s.depth)[0]);
+      hi = key((*s.depth)[1]);
       if (lo >= hi) fail(p, what + ": the depth range holds no sample step");
     }
     if (s.op == "reduce" || s.op == "intensify") {

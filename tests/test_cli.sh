@@ -278,6 +278,13 @@ bad_protocol "protocol refine without compress" "nothing to refine" '{"volume": 
 bad_protocol "protocol reduce factor 2" "factor" '{"volume": "sloth.vdb", "methods": ["vp"], "steps": [{"op": "render"}, {"op": "reduce", "factor": 2}]}'
 bad_protocol "protocol render not first" "first" '{"volume": "sloth.vdb", "methods": ["vp"], "steps": [{"op": "reduce", "factor": 0.5}]}'
 bad_protocol "protocol unknown key" "colour" '{"volume": "sloth.vdb", "colour": 1, "methods": ["vp"], '"$steps"'}'
+bad_protocol "protocol number overflow" "p.json" '{"volume": "sloth.vdb", "methods": ["vp"], "steps": [{"op": "render"}, {"op": "intensify", "factor": 1e400}]}'
+bad_protocol "protocol size on ortho-z" "does not apply" '{"volume": "sloth.vdb", "camera": {"type": "ortho-z", "size": [10, 10]}, "methods": ["vp"], '"$steps"'}'
+bad_protocol "protocol eye on ortho" "does not apply" '{"volume": "sloth.vdb", "camera": {"type": "ortho", "eye": [1, 2, 3]}, "methods": ["vp"], '"$steps"'}'
+bad_protocol "protocol step name with newline" "name" '{"volume": "sloth.vdb", "methods": ["vp"], "steps": [{"op": "render", "name": "a\nb"}]}'
+bad_protocol "protocol far eye" "eye" '{"volume": "sloth.vdb", "camera": {"type": "persp", "eye": [1e300, 0, 0]}, "methods": ["vp"], '"$steps"'}'
+bad_protocol "protocol huge step" "step" '{"volume": "sloth.vdb", "step": 1e300, "methods": ["vp"], '"$steps"'}'
+bad_protocol "protocol depth beyond keys" "depth" '{"volume": "sloth.vdb", "step": 0.2, "methods": ["vp"], "steps": [{"op": "render"}, {"op": "reduce", "factor": 0, "depth": [858993459.2, 9e8]}]}'
 bad "protocol missing file" nothere.json protocol nothere.json --out pout
 
 echo "$passed passed, $failures failed"

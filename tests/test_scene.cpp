@@ -235,3 +235,24 @@ TEST(Scene, EditsApplyInOrderAndTerminationIsExplicit) {
   tiny.step = 1e-9;
   EXPECT_THROW(axis_scene(v, tiny), std::invalid_argument);
 }
+
+TEST(Scene, OpacityIsPerVoxelWhateverTheSpacing) {
+  // The transfer function's unit distance and the step are both in voxels:
+  // scaling the spacing changes no sample.
+  auto a = random_body(9);
+  auto b = std::make_shared<datasets::Volume>(*a);
+  b->set_spacing(glm::dvec3(2.0, 2.0, 2.0));
+  const engine::Scene sa = axis_scene(a), sb = axis_scene(b);
+  for (int y = 0; y < sa.height(); ++y)
+    for (int x = 0; x < sa.width(); ++x) {
+      std::vector<engine::Sample> ra, rb;
+      engine::Counters c;
+      sa.walk({}, x, y, 0, 0.0, ra, c);
+      sb.walk({}, x, y, 0, 0.0, rb, c);
+      ASSERT_EQ(ra.size(), rb.size());
+      for (std::size_t i = 0; i < ra.size(); ++i) {
+        ASSERT_EQ(ra[i].opacity, rb[i].opacity);
+        ASSERT_EQ(ra[i].id, rb[i].id);
+      }
+    }
+}
