@@ -93,6 +93,11 @@ struct CompactLayout {
     for (auto& s : p.slot_sample)
       if (s != no_sample && s >= from) s = static_cast<std::uint32_t>(s + by);
   }
+  // After the sample records were rebuilt: point every live slot at its record.
+  static void reindex(Pixel& p) {
+    for (std::size_t j = 0; j < p.samples.size(); ++j)
+      if (p.samples[j].slot != no_slot) p.slot_sample[p.samples[j].slot] = static_cast<std::uint32_t>(j);
+  }
   static void finish(Pixel& p, const SearchPath&, int, int) {
     for (std::size_t j = 0; j < p.samples.size(); ++j)
       if (p.samples[j].count == 0) release_slot(p, j);
@@ -145,6 +150,7 @@ struct FaithfulLayout {
   static void vacate(Pixel& p, int c) { p.cells[static_cast<std::size_t>(c)] = empty_cell(); }
   static void release_slot(Pixel&, std::size_t) {}
   static void shift_indices(Pixel&, std::size_t, std::int64_t) {}
+  static void reindex(Pixel&) {}  // owners are found by depth key
   // Rebuild the links along the path: near = next cell of the same owner,
   // hind = first cell of the next owner (depth order), head = first owner.
   static void finish(Pixel& p, const SearchPath& path, int px, int py) {
@@ -428,27 +434,39 @@ class PlaneT final : public VirtualPlane::Impl {
     if (config.policy == Policy::carry) {
       // A's cells fall vacant and go first to the B's; A's record goes
       // before the B's arrive, so no two records ever share a depth key.
-      std::vector<int> freed;
-      for (std::size_t k = reps.size(); k-- > 0;) {
-        const std::size_t a = where[k];
-        for (int pos = 0; pos < path.cells(); ++pos) {
-          const int c = path.cell(pos);
-          if (L::owner(p, c) == static_cast<std::int64_t>(a)) {
-            L::vacate(p, c);
-            freed.push_back(c);
-            --p.filled;
-            ++st.cells_written;
-          }
+      // One scan of the cells and one rebuild of the records for all
+      // replacements at once.
+      Scratch& sc = scratch();
+      sc.mark.assign(p.samples.size(), 0);
+      for (std::size_t a : where) sc.mark[a] = 1;
+      std::vector<int>& freed = sc.freed;
+      freed.clear();
+      for (int pos = 0; pos < path.cells(); ++pos) {
+        const int c = path.cell(pos);
+        const std::int64_t j = L::owner(p, c);
+        if (j >= 0 && sc.mark[static_cast<std::size_t>(j)]) {
+          L::vacate(p, c);
+          freed.push_back(c);  // in path order
+          --p.filled;
+          ++st.cells_written;
         }
-        p.samples[a].count = 0;
-        erase_record(p, a);
-        std::vector<SampleRecord> fine;
-        for (const Sample& s : reps[k].fine) fine.push_back(record(s));
-        p.samples.insert(p.samples.begin() + static_cast<std::ptrdiff_t>(a), fine.begin(), fine.end());
-        L::shift_indices(p, a, static_cast<std::int64_t>(fine.size()));
-        ++st.samples;
       }
-      std::sort(freed.begin(), freed.end(), [&](int u, int v) { return path.position(u) < path.position(v); });
+      std::vector<SampleRecord>& merged = sc.records;
+      merged.clear();
+      std::size_t k = 0;
+      for (std::size_t j = 0; j < p.samples.size(); ++j) {
+        if (sc.mark[j]) {
+          p.samples[j].count = 0;
+          L::release_slot(p, j);
+          for (const Sample& f : reps[k].fine) merged.push_back(record(f));
+          ++k;
+          ++st.samples;
+        } else {
+          merged.push_back(p.samples[j]);
+        }
+      }
+      p.samples.assign(merged.begin(), merged.end());
+      L::reindex(p);
       if (first < p.samples.size()) rebalance_carry(p, first, st, freed);
     } else {
       for (std::size_t k = reps.size(); k-- > 0;) {
@@ -478,6 +496,25 @@ class PlaneT final : public VirtualPlane::Impl {
     const int old_vacant = path.cells() - p.filled;
     ++st.pixels;
     std::size_t first = p.samples.size();
+    if (config.policy == Policy::carry) {
+      // One merge of the records, then one rebalance from the first insert.
+      std::vector<SampleRecord>& merged = scratch().records;
+      merged.clear();
+      std::size_t i = 0;
+      for (std::size_t j = 0; j <= p.samples.size(); ++j) {
+        while (i < in.size() && (j == p.samples.size() || in[i].id < p.samples[j].id)) {
+          first = std::min(first, merged.size());
+          merged.push_back(record(in[i++]));
+          ++st.samples;
+        }
+        if (j < p.samples.size()) merged.push_back(p.samples[j]);
+      }
+      p.samples.assign(merged.begin(), merged.end());
+      L::reindex(p);
+      rebalance_carry(p, first, st);
+      finish_edit(p, x, y, old_vacant, st);
+      return st;
+    }
     for (const Sample& s : in) {
       const auto it = std::lower_bound(p.samples.begin(), p.samples.end(), s.id,
                                        [](const SampleRecord& r, std::uint32_t v) { return r.id < v; });
@@ -492,7 +529,6 @@ class PlaneT final : public VirtualPlane::Impl {
       if (config.policy == Policy::paper && o > 0.0f) paper_intensify(p, a, o, st);
       p.samples[a].opacity = o;
     }
-    if (config.policy == Policy::carry) rebalance_carry(p, first, st);
     recompute_log_t(p);
     finish_edit(p, x, y, old_vacant, st);
     return st;
@@ -571,6 +607,8 @@ class PlaneT final : public VirtualPlane::Impl {
     std::vector<int> target, offset, cursor, owned, vac, pool, rest;  // carry rebalance
     std::vector<std::uint8_t> mark, is_pref;
     std::vector<std::pair<std::size_t, double>> edits;
+    std::vector<int> freed;
+    std::vector<SampleRecord> records;
   };
   static Scratch& scratch() {
     thread_local Scratch s;
