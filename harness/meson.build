@@ -1,3 +1,10 @@
+build_info_h = vcs_tag(
+  input : configure_file(input : 'build_info.h.in', output : 'build_info.h.tmpl',
+                         configuration : {'BUILD_TYPE' : get_option('buildtype'), 'VCS_TAG' : '@VCS_TAG@'}),
+  output : 'build_info.h',
+  command : ['git', '-C', meson.project_source_root(), 'describe', '--always', '--dirty'],
+  fallback : 'unknown')
+
 harness_sources = files(
   'main.cpp',
   'args.cpp',
@@ -10,8 +17,10 @@ harness_sources = files(
   'options.cpp',
   'scene_setup.cpp',
   'protocol.cpp',
+  'protocol_runner.cpp',
   'cmd_protocol.cpp',
+  'run_info.cpp',
 )
-vplane_exe = executable('vplane', harness_sources,
+vplane_exe = executable('vplane', harness_sources, build_info_h,
   include_directories : top_inc,
   dependencies : [engine_dep, octree_dep, datasets_dep, oiio_dep, ceres_dep, json_dep, threads_dep])

@@ -243,7 +243,8 @@ cat > proto.json <<'JSON'
 JSON
 ok "protocol" protocol proto.json --out demo 2>/dev/null
 header="step,method,median_s,min_s,max_s,runs,samples,cells_written,bytes,rmse,max_abs_error"
-if [ "$(head -c ${#header} demo/steps.csv)" = "$header" ] && [ "$(wc -l <demo/steps.csv)" -eq 17 ]; then
+if [ "$(grep -v '^#' demo/steps.csv | head -c ${#header})" = "$header" ] && [ "$(grep -vc '^#' demo/steps.csv)" -eq 17 ] &&
+  grep -q '^# commit: ' demo/steps.csv && grep -q '^# cpu: ' demo/steps.csv; then
   passed=$((passed + 1)); else fail "protocol: steps.csv header or rows: $(head -3 demo/steps.csv)"; fi
 for s in initial reduction intensification refinement; do
   for m in vp sb sb-array exact; do
@@ -251,7 +252,7 @@ for s in initial reduction intensification refinement; do
   done
 done
 # sb and sb-array equal exact at every step; vp's error is small.
-if awk -F, 'NR > 1 && ($2 == "sb" || $2 == "sb-array") && $11 > 2e-6 { bad = 1 } NR > 1 && $2 == "vp" && $11 > 0.1 { bad = 1 } END { exit bad }' demo/steps.csv; then
+if awk -F, '/^#/ || $1 == "step" { next } ($2 == "sb" || $2 == "sb-array") && $11 > 2e-6 { bad = 1 } $2 == "vp" && $11 > 0.1 { bad = 1 } END { exit bad }' demo/steps.csv; then
   passed=$((passed + 1)); else fail "protocol: errors against exact too large: $(cat demo/steps.csv)"; fi
 rm -rf demo proto.json
 bad_protocol() {  # NAME MUST_NAME JSON

@@ -1,0 +1,206 @@
+#include "harness/protocol_runner.h"
+
+#include <algorithm>
+#include <chrono>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <sstream>
+
+#include "datasets/error.h"
+#include "datasets/phantom.h"
+#include "datasets/volume_io.h"
+#include "harness/image_io.h"
+#include "harness/scene_setup.h"
+
+namespace vplane::harness {
+
+namespace {
+
+namespace fs = std::filesystem;
+using clock_type = std::chrono::steady_clock;
+
+double since(clock_type::time_point t0) { return std::chrono::duration<double>(clock_type::now() - t0).count(); }
+
+std::string resolve(const std::string& dir, const std::string& file) {
+  const fs::path f(file);
+  return f.is_absolute() || dir.empty() ? file : (fs::path(dir) / f).string();
+}
+
+void apply(engine::Renderer& r, const ResolvedStep& s, engine::Counters& c) {
+  const std::string& op = s.step->op;
+  if (op == "render")
+    r.render(c);
+  else if (op == "refine")
+    r.refine(s.refinement, c);
+  else
+    r.edit(s.edit, c);
+}
+
+std::string fmt(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.6g", v);
+  return b;
+}
+
+}  // namespace
+
+double MethodStep::median() const {
+  std::vector<double> s = seconds;
+  std::sort(s.begin(), s.end());
+  const std::size_t n = s.size();
+  if (n == 0) return 0.0;
+  return n % 2 ? s[n / 2] : 0.5 * (s[n / 2 - 1] + s[n / 2]);
+}
+double MethodStep::min() const { return seconds.empty() ? 0.0 : *std::min_element(seconds.begin(), seconds.end()); }
+double MethodStep::max() const { return seconds.empty() ? 0.0 : *std::max_element(seconds.begin(), seconds.end()); }
+
+const MethodStep* ProtocolRun::find(const std::string& step, const std::string& method) const {
+  for (const auto& r : rows)
+    if (r.step == step && r.method == method) return &r;
+  return nullptr;
+}
+
+ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
+  const auto t_start = clock_type::now();
+  ProtocolRun run;
+  std::shared_ptr<const datasets::Volume> vol;
+  if (p.phantom) {
+    datasets::PhantomOptions po;
+    po.kind = *datasets::phantom_kind_from_name(*p.phantom);
+    po.scale = p.phantom_scale;
+    po.seed = p.phantom_seed;
+    po.labels = false;
+    vol = std::make_shared<const datasets::Volume>(datasets::make_phantom(po).volume);
+    run.volume_name = "phantom " + *p.phantom + " scale " + std::to_string(p.phantom_scale) + " seed " +
+                      std::to_string(p.phantom_seed);
+  } else {
+    run.volume_name = resolve(p.dir, p.volume_file);
+    vol = std::make_shared<const datasets::Volume>(datasets::read_volume(run.volume_name));
+  }
+  datasets::TransferFunction tf =
+      p.tf_file ? datasets::TransferFunction::load(resolve(p.dir, *p.tf_file)) : datasets::TransferFunction::sloth_default();
+  SceneSetup setup = make_scene(vol, std::move(tf), p.camera, p.steps[0].compress, p.scene, p.path);
+  const engine::Scene& scene = *setup.scene;
+  const std::vector<ResolvedStep> steps = resolve_steps(p, scene, setup.state);
+  for (engine::Method m : p.methods) check_memory(scene, m, p.plane, p.sb_samples, p.path);
+  if (!options.out.empty()) {
+    std::error_code ec;
+    fs::create_directories(options.out, ec);
+    if (ec || !fs::is_directory(options.out)) throw datasets::InputError(options.out, "cannot create the output directory");
+  }
+  run.dims = vol->dims();
+  run.width = scene.width();
+  run.height = scene.height();
+  run.camera = scene.camera().describe();
+  run.level = scene.level(setup.state.base).name;
+  std::fprintf(stderr, "protocol %s: %s, %s, %zu steps x %zu methods x %d runs\n", p.path.c_str(),
+               run.volume_name.c_str(), run.camera.c_str(), steps.size(), p.methods.size(), p.runs);
+
+  engine::RendererOptions ro;
+  ro.plane = p.plane;
+  ro.sb_samples = p.sb_samples;
+  std::vector<std::unique_ptr<engine::Renderer>> current(p.methods.size());
+  const bool has_exact = std::find(p.methods.begin(), p.methods.end(), engine::Method::exact) != p.methods.end();
+  std::unique_ptr<engine::Renderer> reference;  // the truth, untimed, when exact is not listed
+  for (std::size_t k = 0; k < steps.size(); ++k) {
+    const ResolvedStep& s = steps[k];
+    std::vector<MethodStep> rows(p.methods.size());
+    for (int run_i = -options.warmup; run_i < p.runs; ++run_i)
+      for (std::size_t m = 0; m < p.methods.size(); ++m) {
+        std::unique_ptr<engine::Renderer> r =
+            k == 0 ? engine::make_renderer(p.methods[m], scene, setup.state, ro) : current[m]->clone();
+        engine::Counters c;
+        const auto t0 = clock_type::now();
+        apply(*r, s, c);
+        const double secs = since(t0);
+        if (run_i < 0) continue;  // warm-up
+        rows[m].seconds.push_back(secs);
+        rows[m].counters = c;
+        if (run_i + 1 == p.runs) current[m] = std::move(r);
+      }
+    std::vector<glm::vec4> truth;
+    if (has_exact) {
+      for (std::size_t m = 0; m < p.methods.size(); ++m)
+        if (p.methods[m] == engine::Method::exact) truth = current[m]->image();
+    } else {
+      if (k == 0) reference = engine::make_renderer(engine::Method::exact, scene, setup.state);
+      engine::Counters c;
+      apply(*reference, s, c);
+      truth = reference->image();
+    }
+    for (std::size_t m = 0; m < p.methods.size(); ++m) {
+      MethodStep& row = rows[m];
+      row.step = s.step->name;
+      row.method = std::string(engine::method_name(p.methods[m]));
+      std::vector<glm::vec4> img = current[m]->image();
+      const ImageError e = image_error(img, truth);
+      row.rmse = e.rmse;
+      row.max_abs = e.max_abs;
+      row.bytes = current[m]->bytes();
+      row.peak_rss = peak_rss_bytes();
+      if (!options.out.empty()) {
+        const std::string base = (fs::path(options.out) / (row.step + "-" + row.method)).string();
+        write_image(base + ".exr", run.width, run.height, img);
+        write_image(base + ".png", run.width, run.height, img);
+        if (p.methods[m] == engine::Method::vp)
+          write_image((fs::path(options.out) / (row.step + "-vp-error.png")).string(), run.width, run.height,
+                      error_image(img, truth, 16.0f));
+      }
+      std::fprintf(stderr, "protocol: [%6.1f s] step %zu/%zu %-16s %-8s median %.4f s, %llu samples, rmse %.5f\n",
+                   since(t_start), k + 1, steps.size(), row.step.c_str(), row.method.c_str(), row.median(),
+                   static_cast<unsigned long long>(row.counters.samples), row.rmse);
+      if (options.keep_images) row.image = std::move(img);
+      run.rows.push_back(std::move(row));
+    }
+    run.truth.push_back(std::move(truth));
+  }
+  return run;
+}
+
+std::string steps_csv(const ProtocolRun& run) {
+  std::ostringstream o;
+  o << "step,method,median_s,min_s,max_s,runs,samples,cells_written,bytes,rmse,max_abs_error,"
+       "nodes_visited,skipped,continued,pixels,peak_rss\n";
+  for (const MethodStep& r : run.rows)
+    o << r.step << "," << r.method << "," << fmt(r.median()) << "," << fmt(r.min()) << "," << fmt(r.max()) << ","
+      << r.seconds.size() << "," << r.counters.samples << "," << r.counters.cells_written << "," << r.bytes.total()
+      << "," << fmt(r.rmse) << "," << fmt(r.max_abs) << "," << r.counters.nodes_visited << "," << r.counters.skipped
+      << "," << r.counters.continued << "," << r.counters.pixels << "," << r.peak_rss << "\n";
+  return o.str();
+}
+
+std::string steps_markdown(const Protocol& p, const ProtocolRun& run) {
+  std::ostringstream md;
+  md << "# Protocol " << fs::path(p.path).filename().string() << "\n\n"
+     << "Volume: " << run.volume_name << " (" << datasets::to_string(run.dims) << "); camera " << run.camera
+     << "; initial level " << run.level << "; virtual plane K = " << p.plane.rate << " ("
+     << engine::layout_name(p.plane.layout) << ", " << engine::policy_name(p.plane.policy) << "); sample buffers keep "
+     << (p.sb_samples == engine::Keep::all ? "every sample" : "the visible samples") << "; sample step " << p.scene.step
+     << " voxel; early termination at T < " << p.scene.termination << "; " << p.runs
+     << " runs per step, median seconds.\n\n"
+     << "| step | method | median s | min s | max s | samples | cells written | nodes visited | bytes | rmse | max error |\n"
+     << "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+  for (const MethodStep& r : run.rows)
+    md << "| " << r.step << " | " << r.method << " | " << fmt(r.median()) << " | " << fmt(r.min()) << " | "
+       << fmt(r.max()) << " | " << r.counters.samples << " | " << r.counters.cells_written << " | "
+       << r.counters.nodes_visited << " | " << human_bytes(double(r.bytes.total())) << " | " << fmt(r.rmse) << " | "
+       << fmt(r.max_abs) << " |\n";
+  bool header = false;
+  for (const ProtocolStep& s : p.steps) {
+    const MethodStep *vp = run.find(s.name, "vp"), *sb = run.find(s.name, "sb"), *sa = run.find(s.name, "sb-array");
+    if (!vp || !sb) continue;
+    if (!header) {
+      md << "\nAcceleration of vp over the sample buffer, (t_sb - t_vp) / t_vp, as the paper's Table I:\n\n"
+         << "| step | vp s | sb s | sb-array s | (sb - vp) / vp | (sb-array - vp) / vp |\n|---|---:|---:|---:|---:|---:|\n";
+      header = true;
+    }
+    const double v = vp->median(), b = sb->median();
+    md << "| " << s.name << " | " << fmt(v) << " | " << fmt(b) << " | " << (sa ? fmt(sa->median()) : "") << " | "
+       << fmt(100.0 * (b - v) / v) << " % | " << (sa ? fmt(100.0 * (sa->median() - v) / v) + " %" : std::string())
+       << " |\n";
+  }
+  return md.str();
+}
+
+}  // namespace vplane::harness

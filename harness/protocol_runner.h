@@ -1,0 +1,57 @@
+// Running a protocol (harness/protocol.h) on its methods side by side: the
+// engine of `vplane protocol` and `vplane table1`. Each step is timed
+// `runs` times from the same state (the structure cloned before each run,
+// untimed), after `warmup` untimed runs, methods interleaved run by run so
+// that drift of the machine hits all alike.
+#pragma once
+
+#include <memory>
+#include <string>
+#include <vector>
+
+#include <glm/vec4.hpp>
+
+#include "datasets/volume.h"
+#include "engine/renderer.h"
+#include "harness/protocol.h"
+
+namespace vplane::harness {
+
+struct MethodStep {
+  std::string step, method;
+  std::vector<double> seconds;
+  engine::Counters counters;
+  engine::Bytes bytes;
+  double rmse = 0.0, max_abs = 0.0;
+  std::size_t peak_rss = 0;
+  std::vector<glm::vec4> image;
+  double median() const;
+  double min() const;
+  double max() const;
+};
+
+struct ProtocolRun {
+  std::string volume_name, camera, level;
+  datasets::Dims dims;
+  int width = 0, height = 0;
+  std::vector<MethodStep> rows;             // step-major, methods in the listed order
+  std::vector<std::vector<glm::vec4>> truth;  // the exact image of each step
+  const MethodStep* find(const std::string& step, const std::string& method) const;
+};
+
+struct RunOptions {
+  std::string out;          // images go here (STEP-METHOD.exr/.png, STEP-vp-error.png); empty: none
+  int warmup = 0;           // untimed runs of each step and method first
+  bool keep_images = false;  // fill MethodStep::image
+};
+
+// Loads the volume (or makes the phantom), builds the scene, checks every
+// step against it and the memory each method needs, then runs. Throws
+// InputError for bad input before anything is written.
+ProtocolRun run_protocol(const Protocol& p, const RunOptions& options);
+
+// steps.csv rows (the header first) and the steps.md table.
+std::string steps_csv(const ProtocolRun& run);
+std::string steps_markdown(const Protocol& p, const ProtocolRun& run);
+
+}  // namespace vplane::harness
