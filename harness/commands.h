@@ -12,5 +12,6 @@ int cmd_compress(Args& args);
 int cmd_stability(Args& args);
 int cmd_render(Args& args);
 int cmd_protocol(Args& args);
+int cmd_table1(Args& args);
 
 }  // namespace vplane::harness

@@ -25,6 +25,8 @@ const Entry entries[] = {
      vplane::harness::cmd_render},
     {"protocol", "run an exploration protocol on several renderers side by side",
      vplane::harness::cmd_protocol},
+    {"table1", "the paper's Table I on the sloth phantom, beside the paper's numbers",
+     vplane::harness::cmd_table1},
     {"stability", "numerical stability report of the virtual plane's tools",
      vplane::harness::cmd_stability},
 };

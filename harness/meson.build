@@ -19,6 +19,7 @@ harness_sources = files(
   'protocol.cpp',
   'protocol_runner.cpp',
   'cmd_protocol.cpp',
+  'cmd_table1.cpp',
   'run_info.cpp',
 )
 vplane_exe = executable('vplane', harness_sources, build_info_h,

@@ -7,6 +7,8 @@
 #include <map>
 #include <sstream>
 
+#include <tbb/parallel_for.h>
+
 #include "datasets/error.h"
 #include "datasets/phantom.h"
 #include "datasets/volume_io.h"
@@ -41,6 +43,40 @@ std::string fmt(double v) {
   char b[32];
   std::snprintf(b, sizeof b, "%.6g", v);
   return b;
+}
+
+long long count_outside_bound(const engine::Scene& scene, const engine::SceneState& state,
+                              const std::vector<glm::vec4>& vp, const std::vector<glm::vec4>& exact, int cells) {
+  const int w = scene.width(), h = scene.height();
+  const double slack = scene.options().termination > 0.0 ? scene.options().termination + 1.0 / cells : 0.0;
+  std::vector<long long> per_row(static_cast<std::size_t>(h), 0);
+  tbb::parallel_for(0, h, [&](int y) {
+    std::vector<engine::Sample> s;
+    for (int x = 0; x < w; ++x) {
+      s.clear();
+      engine::Counters c;
+      scene.walk(state, x, y, 0, 0.0, s, c);
+      double tv = 0.0;
+      for (int ch = 0; ch < 3; ++ch) {
+        double t = 0.0;
+        for (std::size_t j = 0; j < s.size(); ++j) {
+          const double a = engine::quantize_channel(s[j].colour[ch]) / 255.0;
+          const double b = j + 1 < s.size() ? engine::quantize_channel(s[j + 1].colour[ch]) / 255.0 : 0.0;
+          t += std::abs(a - b);
+        }
+        tv = std::max(tv, t);
+      }
+      const double colour_bound = tv / (2.0 * cells) + 0.5 / 255.0 + slack + 1e-6;
+      const double alpha_bound = 0.5 / cells + slack + 1e-6;
+      const std::size_t i = static_cast<std::size_t>(y) * w + x;
+      bool out = std::abs(vp[i].a - exact[i].a) > alpha_bound;
+      for (int ch = 0; ch < 3; ++ch) out = out || std::abs(vp[i][ch] - exact[i][ch]) > colour_bound;
+      per_row[static_cast<std::size_t>(y)] += out;
+    }
+  });
+  long long n = 0;
+  for (long long v : per_row) n += v;
+  return n;
 }
 
 }  // namespace
@@ -120,14 +156,19 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
         if (run_i + 1 == p.runs) current[m] = std::move(r);
       }
     std::vector<glm::vec4> truth;
+    const engine::SceneState* truth_state = nullptr;
     if (has_exact) {
       for (std::size_t m = 0; m < p.methods.size(); ++m)
-        if (p.methods[m] == engine::Method::exact) truth = current[m]->image();
+        if (p.methods[m] == engine::Method::exact) {
+          truth = current[m]->image();
+          truth_state = &current[m]->state();
+        }
     } else {
       if (k == 0) reference = engine::make_renderer(engine::Method::exact, scene, setup.state);
       engine::Counters c;
       apply(*reference, s, c);
       truth = reference->image();
+      truth_state = &reference->state();
     }
     for (std::size_t m = 0; m < p.methods.size(); ++m) {
       MethodStep& row = rows[m];
@@ -139,6 +180,8 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
       row.max_abs = e.max_abs;
       row.bytes = current[m]->bytes();
       row.peak_rss = peak_rss_bytes();
+      if (p.methods[m] == engine::Method::vp && p.plane.policy == engine::Policy::carry)
+        row.outside_bound = count_outside_bound(scene, *truth_state, img, truth, p.plane.rate * p.plane.rate);
       if (!options.out.empty()) {
         const std::string base = (fs::path(options.out) / (row.step + "-" + row.method)).string();
         write_image(base + ".exr", run.width, run.height, img);
@@ -161,12 +204,13 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
 std::string steps_csv(const ProtocolRun& run) {
   std::ostringstream o;
   o << "step,method,median_s,min_s,max_s,runs,samples,cells_written,bytes,rmse,max_abs_error,"
-       "nodes_visited,skipped,continued,pixels,peak_rss\n";
+       "nodes_visited,skipped,continued,pixels,peak_rss,outside_bound\n";
   for (const MethodStep& r : run.rows)
     o << r.step << "," << r.method << "," << fmt(r.median()) << "," << fmt(r.min()) << "," << fmt(r.max()) << ","
       << r.seconds.size() << "," << r.counters.samples << "," << r.counters.cells_written << "," << r.bytes.total()
       << "," << fmt(r.rmse) << "," << fmt(r.max_abs) << "," << r.counters.nodes_visited << "," << r.counters.skipped
-      << "," << r.counters.continued << "," << r.counters.pixels << "," << r.peak_rss << "\n";
+      << "," << r.counters.continued << "," << r.counters.pixels << "," << r.peak_rss << ","
+      << (r.outside_bound < 0 ? std::string() : std::to_string(r.outside_bound)) << "\n";
   return o.str();
 }
 
@@ -179,13 +223,13 @@ std::string steps_markdown(const Protocol& p, const ProtocolRun& run) {
      << (p.sb_samples == engine::Keep::all ? "every sample" : "the visible samples") << "; sample step " << p.scene.step
      << " voxel; early termination at T < " << p.scene.termination << "; " << p.runs
      << " runs per step, median seconds.\n\n"
-     << "| step | method | median s | min s | max s | samples | cells written | nodes visited | bytes | rmse | max error |\n"
-     << "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+     << "| step | method | median s | min s | max s | samples | cells written | nodes visited | bytes | rmse | max error | pixels outside bound |\n"
+     << "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
   for (const MethodStep& r : run.rows)
     md << "| " << r.step << " | " << r.method << " | " << fmt(r.median()) << " | " << fmt(r.min()) << " | "
        << fmt(r.max()) << " | " << r.counters.samples << " | " << r.counters.cells_written << " | "
        << r.counters.nodes_visited << " | " << human_bytes(double(r.bytes.total())) << " | " << fmt(r.rmse) << " | "
-       << fmt(r.max_abs) << " |\n";
+       << fmt(r.max_abs) << " | " << (r.outside_bound < 0 ? std::string() : std::to_string(r.outside_bound)) << " |\n";
   bool header = false;
   for (const ProtocolStep& s : p.steps) {
     const MethodStep *vp = run.find(s.name, "vp"), *sb = run.find(s.name, "sb"), *sa = run.find(s.name, "sb-array");

@@ -24,6 +24,10 @@ struct MethodStep {
   engine::Bytes bytes;
   double rmse = 0.0, max_abs = 0.0;
   std::size_t peak_rss = 0;
+  // vp with the carry policy: pixels outside its stated bound of the exact
+  // image (colour TV / 2N + half an 8-bit step, alpha 1/2N, plus T_stop and
+  // 1/N when rays stop early); -1 when not checked.
+  long long outside_bound = -1;
   std::vector<glm::vec4> image;
   double median() const;
   double min() const;

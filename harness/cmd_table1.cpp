@@ -1,0 +1,203 @@
+// vplane table1: the paper's Table I protocol on the sloth phantom, with
+// the regions taken from the phantom's own geometry, every method side by
+// side, and our numbers beside the paper's.
+#include <cmath>
+#include <cstdio>
+#include <cstdlib>
+#include <filesystem>
+#include <sstream>
+
+#include "datasets/atomic_file.h"
+#include "datasets/error.h"
+#include "datasets/phantom.h"
+#include "datasets/transfer_function.h"
+#include "harness/commands.h"
+#include "harness/image_io.h"
+#include "harness/options.h"
+#include "harness/protocol_runner.h"
+#include "harness/run_info.h"
+
+namespace vplane::harness {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+struct PaperRow {
+  const char* step;
+  double vp, sb, accel;  // seconds on an SGI Indigo2, acceleration in percent
+};
+constexpr PaperRow paper[] = {{"initial", 319, 340, 6.58},
+                              {"reduction", 70, 104, 48.57},
+                              {"intensification", 8, 18, 125.0},
+                              {"refinement", 153, 388, 153.59}};
+
+// A voxel box of the ortho-z view as a pixel rectangle (rows from the top).
+std::array<int, 4> screen_rect(const datasets::Box& b, int height) {
+  return {static_cast<int>(std::floor(b.lo.x)), height - static_cast<int>(std::ceil(b.hi.y)),
+          static_cast<int>(std::ceil(b.hi.x)), height - static_cast<int>(std::floor(b.lo.y))};
+}
+
+std::string fmt(double v, int digits = 4) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.*g", digits, v);
+  return b;
+}
+
+std::string pct(double v) {
+  char b[32];
+  std::snprintf(b, sizeof b, "%.1f %%", v);
+  return b;
+}
+
+}  // namespace
+
+// The protocol of Table I for the scale-S sloth (also used by tests).
+Protocol table1_protocol(int scale, int runs, const engine::PlaneConfig& plane, engine::Keep sb_samples) {
+  const datasets::SlothGeometry g = datasets::sloth_geometry(scale);
+  const int h = 197 * scale;
+  const auto tf = datasets::TransferFunction::sloth_default();
+  Protocol p;
+  p.path = "table1";
+  p.phantom = "sloth";
+  p.phantom_scale = scale;
+  p.phantom_seed = 1;
+  p.plane = plane;
+  p.sb_samples = sb_samples;
+  p.runs = runs;
+  p.methods = {engine::Method::vp, engine::Method::sb, engine::Method::sb_array, engine::Method::exact};
+  ProtocolStep a;
+  a.name = "initial";
+  a.op = "render";
+  a.compress = CompressSpec{2, 2};
+  // (b) every material but bone off in the middle part of the body; the
+  // heart is kept, because (c) intensifies it (an opacity scaled to 0 stays 0).
+  ProtocolStep b;
+  b.name = "reduction";
+  b.op = "reduce";
+  for (int c = 0; c < tf.class_count(); ++c)
+    if (tf.at(c).name != "bone" && tf.at(c).name != "heart") b.classes.push_back(tf.at(c).name);
+  b.region = screen_rect(g.middle, h);
+  b.factor = 0.0;
+  ProtocolStep c;
+  c.name = "intensification";
+  c.op = "intensify";
+  c.classes = {"heart"};
+  c.region = screen_rect(g.heart, h);
+  c.factor = 3.0;
+  // (d) the part in front of the heart: its screen region, depth 0 to the
+  // heart's nearest face, from the full data.
+  ProtocolStep d;
+  d.name = "refinement";
+  d.op = "refine";
+  d.region = screen_rect(g.heart, h);
+  d.depth = std::array<double, 2>{0.0, std::floor(g.heart.lo.z)};
+  p.steps = {a, b, c, d};
+  return p;
+}
+
+int cmd_table1(Args& args) {
+  args.accept({"scale", "runs", "warmup", "out", "rate", "layout", "policy", "path", "sb-samples"}, {"no-images"});
+  if (args.help()) {
+    std::printf(
+        "usage: vplane table1 [--scale S] [--runs N] [--warmup W] [--out DIR] [--rate K]\n"
+        "                     [--layout compact|faithful] [--policy carry|paper] [--sb-samples all|visible]\n\n"
+        "The paper's Table I on the sloth phantom (scale S, default 1): the data averaged in pairs\n"
+        "along z; (a) the initial shaded parallel ray cast; (b) reduction of every material but bone\n"
+        "(and the heart, which (c) needs) in the middle part of the body; (c) intensification of the\n"
+        "heart x 3; (d) refinement of the part in front of the heart from the full data. Regions come\n"
+        "from the phantom's geometry. vp, sb, sb-array and exact, each step the median of N runs\n"
+        "(default 5) after W warm-up runs (default 1), methods interleaved. Writes DIR/table1.csv,\n"
+        "DIR/table1.md and the step images in DIR/table1/ (DIR default: results, or\n"
+        "$VPLANE_ROOT/results under harness/run); harness/plots.py table1 makes table1.png.\n");
+    return 0;
+  }
+  if (!args.positional().empty()) throw datasets::InputError(args.command(), "takes no positional arguments");
+  const int scale = static_cast<int>(args.get_int("scale", 1, 1, 8));
+  const int runs = static_cast<int>(args.get_int("runs", 5, 1, 1000));
+  engine::PlaneConfig pc = plane_config_from(args);
+  const engine::Keep keep = parse_keep(args.get_or("sb-samples", "all"), args.command() + " --sb-samples");
+  std::string out = args.get_or("out", "");
+  if (out.empty()) {
+    const char* root = std::getenv("VPLANE_ROOT");
+    out = root ? (fs::path(root) / "results").string() : "results";
+  }
+  Protocol p = table1_protocol(scale, runs, pc, keep);
+  RunOptions ro;
+  ro.warmup = static_cast<int>(args.get_int("warmup", 1, 0, 100));
+  ro.out = args.flag("no-images") ? "" : (fs::path(out) / "table1").string();
+  if (ro.out.empty()) {
+    std::error_code ec;
+    fs::create_directories(out, ec);
+  }
+  const ProtocolRun run = run_protocol(p, ro);
+  const RunInfo info = run_info();
+
+  std::ostringstream csv;
+  csv << info.csv_comment()
+      << "step,method,median_s,min_s,max_s,samples,cells_written,bytes,rmse,max_abs_error,runs,nodes_visited,"
+         "continued,outside_bound\n";
+  for (const MethodStep& r : run.rows)
+    csv << r.step << "," << r.method << "," << fmt(r.median(), 6) << "," << fmt(r.min(), 6) << "," << fmt(r.max(), 6)
+        << "," << r.counters.samples << "," << r.counters.cells_written << "," << r.bytes.total() << ","
+        << fmt(r.rmse, 6) << "," << fmt(r.max_abs, 6) << "," << r.seconds.size() << "," << r.counters.nodes_visited
+        << "," << r.counters.continued << "," << (r.outside_bound < 0 ? std::string() : std::to_string(r.outside_bound))
+        << "\n";
+
+  // The table beside the paper's, and the targets, said plainly.
+  std::ostringstream md;
+  md << "# Table I: the virtual plane against the sample buffer\n\n"
+     << "The paper's protocol (NOTES section 5) on the " << run.volume_name << " (" << datasets::to_string(run.dims)
+     << ", averaged in pairs along z for the initial image), " << run.camera << ", shaded, K = " << pc.rate << " ("
+     << engine::layout_name(pc.layout) << ", " << engine::policy_name(pc.policy) << "). Sample buffers keep "
+     << (keep == engine::Keep::all ? "a node for every sample along the ray, as the paper's" : "the visible samples only")
+     << ". Each step: median of " << runs << " runs after " << ro.warmup
+     << " warm-up, methods interleaved; steps apply cumulatively. Made by `harness/run table1"
+     << (scale != 1 ? " --scale " + std::to_string(scale) : std::string()) << "`.\n\n"
+     << "| step | paper VP s | paper SB s | paper (SB-VP)/VP | vp s | sb s | sb-array s | exact s | (sb-vp)/vp | "
+        "(sb-array-vp)/vp | exact/vp |\n"
+     << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+  std::vector<std::string> missed;
+  for (const PaperRow& pr : paper) {
+    const MethodStep *vp = run.find(pr.step, "vp"), *sb = run.find(pr.step, "sb"), *sa = run.find(pr.step, "sb-array"),
+                     *ex = run.find(pr.step, "exact");
+    const double v = vp->median(), b = sb->median(), a = sa->median(), e = ex->median();
+    const double acc_b = 100.0 * (b - v) / v, acc_a = 100.0 * (a - v) / v;
+    md << "| " << pr.step << " | " << pr.vp << " | " << pr.sb << " | " << pct(pr.accel) << " | " << fmt(v) << " | "
+       << fmt(b) << " | " << fmt(a) << " | " << fmt(e) << " | " << pct(acc_b) << " | " << pct(acc_a) << " | "
+       << fmt(e / v, 3) << " |\n";
+    if (acc_b < pr.accel)
+      missed.push_back(std::string(pr.step) + ": vp vs sb " + pct(acc_b) + " (paper " + pct(pr.accel) + ")");
+    if (acc_a < pr.accel)
+      missed.push_back(std::string(pr.step) + ": vp vs sb-array " + pct(acc_a) + " (paper " + pct(pr.accel) + ")");
+    if (std::string(pr.step) == "initial" && v > 1.3 * e)
+      missed.push_back("initial: vp takes " + fmt(v / e, 3) + " x exact (target at most 1.3)");
+    if (std::string(pr.step) != "initial" && e < 10.0 * v)
+      missed.push_back(std::string(pr.step) + ": vp only " + fmt(e / v, 3) + " x faster than re-rendering (target 10)");
+    if (vp->outside_bound > 0)
+      missed.push_back(std::string(pr.step) + ": " + std::to_string(vp->outside_bound) + " vp pixels outside the bound");
+  }
+  md << "\nCounters and bytes:\n\n| step | method | samples | cells written | nodes visited | rays continued | bytes | rmse | "
+        "max error | pixels outside bound |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
+  for (const MethodStep& r : run.rows)
+    md << "| " << r.step << " | " << r.method << " | " << r.counters.samples << " | " << r.counters.cells_written << " | "
+       << r.counters.nodes_visited << " | " << r.counters.continued << " | " << human_bytes(double(r.bytes.total()))
+       << " | " << fmt(r.rmse) << " | " << fmt(r.max_abs) << " | "
+       << (r.outside_bound < 0 ? std::string() : std::to_string(r.outside_bound)) << " |\n";
+  md << "\n## Targets\n\n";
+  if (missed.empty())
+    md << "All met: vp faster than sb and sb-array in every step by at least the paper's ratios, its edits at least "
+          "10 x faster than re-rendering, its initial image within 1.3 x exact, every pixel within its bound.\n";
+  else {
+    md << "Missed (measured above):\n\n";
+    for (const auto& m : missed) md << "* " << m << "\n";
+  }
+  md << "\n" << info.markdown_line();
+  datasets::write_file_atomically((fs::path(out) / "table1.csv").string(), [&](std::ostream& o) { o << csv.str(); });
+  datasets::write_file_atomically((fs::path(out) / "table1.md").string(), [&](std::ostream& o) { o << md.str(); });
+  std::printf("%s", md.str().c_str());
+  std::printf("wrote %s/table1.csv and table1.md\n", out.c_str());
+  return 0;
+}
+
+}  // namespace vplane::harness
