@@ -13,5 +13,6 @@ int cmd_stability(Args& args);
 int cmd_render(Args& args);
 int cmd_protocol(Args& args);
 int cmd_table1(Args& args);
+int cmd_memory(Args& args);
 
 }  // namespace vplane::harness

@@ -27,6 +27,8 @@ const Entry entries[] = {
      vplane::harness::cmd_protocol},
     {"table1", "the paper's Table I on the sloth phantom, beside the paper's numbers",
      vplane::harness::cmd_table1},
+    {"memory", "bytes of the virtual plane and the sample buffer against the paper's model",
+     vplane::harness::cmd_memory},
     {"stability", "numerical stability report of the virtual plane's tools",
      vplane::harness::cmd_stability},
 };

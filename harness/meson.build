@@ -20,6 +20,7 @@ harness_sources = files(
   'protocol_runner.cpp',
   'cmd_protocol.cpp',
   'cmd_table1.cpp',
+  'cmd_memory.cpp',
   'run_info.cpp',
 )
 vplane_exe = executable('vplane', harness_sources, build_info_h,
