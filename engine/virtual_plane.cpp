@@ -20,6 +20,7 @@ EditStats& EditStats::operator+=(const EditStats& o) {
   pixels += o.pixels;
   samples += o.samples;
   cells_written += o.cells_written;
+  reopened += o.reopened;
   continuations.insert(continuations.end(), o.continuations.begin(), o.continuations.end());
   return *this;
 }
@@ -270,6 +271,7 @@ struct VirtualPlane::Impl {
 
   virtual std::size_t fill(int x, int y, std::span<const Sample> s) = 0;
   virtual EditStats set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> e) = 0;
+  virtual EditStats set_opacities_at(int x, int y, std::span<const std::pair<std::size_t, double>> e) = 0;
   virtual EditStats refine(int x, int y, std::span<const Replacement> r) = 0;
   virtual EditStats insert(int x, int y, std::span<const Sample> s) = 0;
   virtual std::unique_ptr<Impl> clone() const = 0;
@@ -359,6 +361,22 @@ class PlaneT final : public VirtualPlane::Impl {
     return st;
   }
 
+  EditStats set_opacities_at(int x, int y, std::span<const std::pair<std::size_t, double>> in) override {
+    EditStats st;
+    Pixel* p = find(x, y);
+    if (!p || in.empty()) return st;
+    std::vector<std::pair<std::size_t, double>>& edits = scratch().edits;
+    edits.clear();
+    for (const auto& [j, o] : in) {
+      if (j >= p->samples.size()) throw std::invalid_argument("virtual plane: no sample with that index in the pixel");
+      if (!edits.empty() && j <= edits.back().first)
+        throw std::invalid_argument("virtual plane: edits must be front to back");
+      edits.emplace_back(j, sanitize_opacity(o));
+    }
+    edit_pixel(*p, x, y, edits, st);
+    return st;
+  }
+
   EditStats scale_opacity(const Selection& sel, double factor) override {
     EditStats st;
     if (!(factor >= 0.0) || !std::isfinite(factor))
@@ -381,7 +399,9 @@ class PlaneT final : public VirtualPlane::Impl {
             edits.emplace_back(static_cast<std::size_t>(it - p->samples.begin()),
                                std::min(1.0, factor * double(it->opacity)));
         if (edits.empty()) continue;
+        const std::size_t reopened = st.reopened;
         edit_pixel(*p, x, y, edits, st);
+        if (st.reopened > reopened) st.continuations.push_back({x, y, path.cells() - p->filled});
       }
     return st;
   }
@@ -702,7 +722,7 @@ class PlaneT final : public VirtualPlane::Impl {
     advance_vacant_from(p);
     L::finish(p, path, x, y);
     const int vacant = path.cells() - p.filled;
-    if (vacant > old_vacant) st.continuations.push_back({x, y, vacant});
+    if (vacant > old_vacant) ++st.reopened;
   }
 
   // Carry policy: the counts of samples [a, n) become those of the edited
@@ -978,6 +998,9 @@ std::size_t VirtualPlane::fill(int x, int y, std::span<const Sample> s) { return
 EditStats VirtualPlane::set_opacity(int x, int y, std::uint32_t id, double o) {
   const std::pair<std::uint32_t, double> e{id, o};
   return impl_->set_opacities(x, y, std::span(&e, 1));
+}
+EditStats VirtualPlane::set_opacities_at(int x, int y, std::span<const std::pair<std::size_t, double>> e) {
+  return impl_->set_opacities_at(x, y, e);
 }
 EditStats VirtualPlane::set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> e) {
   return impl_->set_opacities(x, y, e);

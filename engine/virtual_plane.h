@@ -95,6 +95,9 @@ struct EditStats {
   std::size_t pixels = 0;         // pixels that held a selected sample
   std::size_t samples = 0;        // samples edited or refined
   std::size_t cells_written = 0;  // cells that changed owner
+  std::size_t reopened = 0;       // pixels whose vacant cells grew
+  // Whole-plane calls (scale_opacity) list the pixels to continue; the
+  // per-pixel calls only count them in `reopened`.
   std::vector<Continuation> continuations;
   EditStats& operator+=(const EditStats& o);
 };
@@ -140,6 +143,9 @@ class VirtualPlane {
   // each is a zero-opacity sample intensified to its opacity. Allocates the
   // pixel if it had no samples.
   EditStats insert(int x, int y, std::span<const Sample> samples);
+  // The same with samples given by their index in samples(x, y), front to
+  // back (no search by depth key).
+  EditStats set_opacities_at(int x, int y, std::span<const std::pair<std::size_t, double>> edits);
   // Several samples of one pixel at once, (id, opacity) front to back: one
   // rebalance of the pixel instead of one per sample.
   EditStats set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> edits);

@@ -41,15 +41,17 @@ class VpRenderer final : public Renderer {
     const int w = config_.width;
     for_pixels(e.region.x0, e.region.y0, e.region.x1, e.region.y1, counters, [&](int x, int y, Counters& c) {
       if (!e.region.contains(x, y, w)) return;
-      thread_local std::vector<std::pair<std::uint32_t, double>> changes;
+      thread_local std::vector<std::pair<std::size_t, double>> changes;
       changes.clear();
-      for (const SampleRecord& r : plane_->samples(x, y))
-        if (e.selects(x, y, w, r.class_id, r.id)) {
-          const double o = std::min(1.0, e.factor * double(r.opacity));
-          if (static_cast<float>(o) != r.opacity) changes.emplace_back(r.id, o);
-        }
+      const auto recs = plane_->samples(x, y);
+      for (std::size_t j = 0; j < recs.size(); ++j) {
+        const SampleRecord& r = recs[j];
+        if (!e.selects(x, y, w, r.class_id, r.id)) continue;
+        const double o = std::min(1.0, e.factor * double(r.opacity));
+        if (static_cast<float>(o) != r.opacity) changes.emplace_back(j, o);
+      }
       if (changes.empty()) return;
-      const EditStats st = plane_->set_opacities(x, y, changes);
+      const EditStats st = plane_->set_opacities_at(x, y, changes);
       c.cells_written += st.cells_written;
       ++c.pixels;
       continue_ray(x, y, c);
