@@ -288,5 +288,21 @@ bad_protocol "protocol huge step" "step" '{"volume": "sloth.vdb", "step": 1e300,
 bad_protocol "protocol depth beyond keys" "depth" '{"volume": "sloth.vdb", "step": 0.2, "methods": ["vp"], "steps": [{"op": "render"}, {"op": "reduce", "factor": 0, "depth": [858993459.2, 9e8]}]}'
 bad "protocol missing file" nothere.json protocol nothere.json --out pout
 
+# table1 and memory: quick runs, their files, and bad input.
+mkdir t1 mem
+ok "table1" table1 --runs 1 --warmup 0 --no-images --out t1 2>/dev/null
+if [ "$(grep -vc '^#' t1/table1.csv)" -eq 17 ] && grep -q '^step,method,median_s,min_s,max_s,samples,cells_written,bytes,rmse,max_abs_error' t1/table1.csv &&
+  grep -q '^## Targets' t1/table1.md && grep -q '| initial | 319 | 340 |' t1/table1.md; then
+  passed=$((passed + 1)); else fail "table1: table1.csv or table1.md incomplete"; fi
+ok "memory" memory --size 4 --out mem 2>/dev/null
+if [ "$(grep -vc '^#' mem/memory.csv)" -eq 29 ] &&
+  awk -F, '/^#/ || $1 == "rate" { next } $13 > 1 { bad = 1 } END { exit bad }' mem/memory.csv; then
+  passed=$((passed + 1)); else fail "memory: rows or model error: $(head -12 mem/memory.csv)"; fi
+rm -rf t1 mem
+bad "table1 bad scale" "--scale" table1 --scale 9 --no-images --out .
+bad "table1 bad rate" "--rate" table1 --rate 1 --no-images --out .
+bad "memory bad size" "--size" memory --size 1 --out .
+bad "memory missing directory" "no/dir" memory --out no/dir
+
 echo "$passed passed, $failures failed"
 [ "$failures" -eq 0 ]
