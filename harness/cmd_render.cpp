@@ -2,6 +2,8 @@
 // its bytes and (for approximate renderers) its error against the exact
 // image of the same scene.
 #include <chrono>
+#include <cstdlib>
+#include <filesystem>
 #include <cstdio>
 #include <fstream>
 #include <sstream>
@@ -19,11 +21,13 @@
 #include "harness/image_io.h"
 #include "harness/options.h"
 #include "harness/scene_setup.h"
+#include "harness/target.h"
 
 namespace vplane::harness {
 
 int cmd_render(Args& args) {
-  std::vector<std::string> valued{"volume", "tf", "grid", "method", "out", "error", "stats", "compress", "sb-samples"};
+  std::vector<std::string> valued{"volume", "tf",          "grid",  "method",      "out",  "error",
+                                  "stats",  "compress", "sb-samples", "target-rmse", "model", "model-phantom"};
   for (const auto& o : scene_option_names()) valued.push_back(o);
   for (const auto& o : plane_option_names()) valued.push_back(o);
   args.accept(valued, {"no-shading"});
@@ -35,7 +39,8 @@ int cmd_render(Args& args) {
         "                     [--zoom Z] [--eye X,Y,Z] [--target X,Y,Z] [--fov DEG]\n"
         "                     [--step S] [--termination T] [--brick B] [--no-shading]\n"
         "                     [--rate K] [--layout compact|faithful] [--policy carry|paper] [--path bayer|scan]\n"
-        "                     [--sb-samples all|visible] [--error ERR.png] [--stats STATS.json]\n\n"
+        "                     [--sb-samples all|visible] [--error ERR.png] [--stats STATS.json]\n"
+        "                     [--target-rmse E [--model MODEL.json] [--model-phantom NAME]]\n\n"
         "Shaded ray casting (trilinear, Blinn-Phong headlight, opacity corrected for the step).\n"
         "ortho-z: parallel rays along z, one per voxel column (the paper's set-up); ortho and\n"
         "persp take --size (default 256x256). Eye and target are in voxel coordinates.\n"
@@ -46,7 +51,11 @@ int cmd_render(Args& args) {
         "along the ray, as the paper's baseline (--sb-samples all, default) or for the visible\n"
         "ones only. --termination: transmittance below which a ray\n"
         "stops (default 1e-4, 0 = never). --stats writes the counters as JSON. EXR output is\n"
-        "linear float RGBA (premultiplied).\n");
+        "linear float RGBA (premultiplied).\n"
+        "--target-rmse E (vp only): chooses the cheapest K and level (full or z/2) that the fitted\n"
+        "models of `vplane error-time` (MODEL.json, default results/error_time_model.json, entry\n"
+        "NAME, default sloth) predict will meet E against the exact image at step 0.25, renders\n"
+        "it, measures that error and says whether the target was met.\n");
     return 0;
   }
   std::string file;
@@ -58,16 +67,37 @@ int cmd_render(Args& args) {
   const std::string mname = args.get_or("method", "exact");
   const auto method = engine::method_from_name(mname);
   if (!method) throw datasets::InputError(args.command(), "--method must be exact, vp, sb or sb-array");
-  const engine::PlaneConfig pc = plane_config_from(args);
+  engine::PlaneConfig pc = plane_config_from(args);
   const CameraSpec cam = camera_from(args);
   const engine::SceneOptions so = scene_options_from(args);
   std::optional<CompressSpec> compress;
   if (auto c = args.get("compress")) compress = parse_compress(*c, args.command());
+  std::optional<TargetChoice> target;
+  if (args.get("target-rmse")) {
+    if (*method != engine::Method::vp) throw datasets::InputError(args.command(), "--target-rmse needs --method vp");
+    if (args.get("rate") || args.get("compress"))
+      throw datasets::InputError(args.command(), "--target-rmse chooses --rate and the level itself");
+  }
   datasets::check_output_directory(out);
   if (auto e = args.get("error")) datasets::check_output_directory(*e);
   if (auto e = args.get("stats")) datasets::check_output_directory(*e);
 
   auto vol = std::make_shared<const datasets::Volume>(datasets::read_volume(file, {}, args.get_or("grid", "density")));
+  if (args.get("target-rmse")) {
+    const double e = args.get_double("target-rmse", 0.01, 1e-6, 1.0);
+    std::string model = args.get_or("model", "");
+    if (model.empty()) {
+      const char* root = std::getenv("VPLANE_ROOT");
+      model = root ? (std::filesystem::path(root) / "results" / "error_time_model.json").string()
+                   : "results/error_time_model.json";
+    }
+    target = choose_for_target(e, model, args.get_or("model-phantom", "sloth"), vol->dims(), so.step);
+    pc.rate = target->rate;
+    if (target->factor > 1) compress = CompressSpec{2, target->factor};
+    std::printf("target rmse %g: the model (%s) predicts K %d from %s: rmse %.5f, %.3f s%s\n", e, model.c_str(),
+                target->rate, target->factor > 1 ? "the z/2 level" : "the full data", target->predicted_rmse,
+                target->predicted_seconds, target->feasible ? "" : " (no candidate is predicted to meet the target: the most accurate one)");
+  }
   datasets::TransferFunction tf =
       args.get("tf") ? datasets::TransferFunction::load(*args.get("tf")) : datasets::TransferFunction::sloth_default();
   SceneSetup setup = make_scene(vol, std::move(tf), cam, compress, so, file);
@@ -126,6 +156,25 @@ int cmd_render(Args& args) {
     stats["max_abs_error"] = err.max_abs;
     std::printf("error against exact: rmse %.6f, max |error| %.6f\n", err.rmse, err.max_abs);
     if (auto e = args.get("error")) write_image(*e, w, h, error_image(img, exact, 16.0f));
+  }
+  if (target) {
+    // The model's reference: exact, step 0.25, full data, termination 1e-6.
+    engine::SceneOptions ro_opt = so;
+    ro_opt.step = 0.25;
+    ro_opt.termination = 1e-6;
+    SceneSetup ref = make_scene(vol, scene.tf(), cam, std::nullopt, ro_opt, file);
+    auto ex = engine::make_renderer(engine::Method::exact, *ref.scene, ref.state);
+    engine::Counters ec;
+    ex->render(ec);
+    const ImageError err = image_error(img, ex->image());
+    const double want = args.get_double("target-rmse", 0.01, 1e-6, 1.0);
+    std::printf("target rmse %g: measured %.5f against the step-0.25 reference: %s\n", want, err.rmse,
+                err.rmse <= want ? "met" : "missed");
+    stats["target_rmse"] = want;
+    stats["predicted_rmse"] = target->predicted_rmse;
+    stats["predicted_seconds"] = target->predicted_seconds;
+    stats["reference_rmse"] = err.rmse;
+    stats["target_met"] = err.rmse <= want;
   }
   stats["peak_rss"] = peak_rss_bytes();
   write_image(out, w, h, img);

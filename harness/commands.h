@@ -14,5 +14,6 @@ int cmd_render(Args& args);
 int cmd_protocol(Args& args);
 int cmd_table1(Args& args);
 int cmd_memory(Args& args);
+int cmd_error_time(Args& args);
 
 }  // namespace vplane::harness

@@ -29,6 +29,8 @@ const Entry entries[] = {
      vplane::harness::cmd_table1},
     {"memory", "bytes of the virtual plane and the sample buffer against the paper's model",
      vplane::harness::cmd_memory},
+    {"error-time", "error against run time over K, step, level and policy, with fitted models",
+     vplane::harness::cmd_error_time},
     {"stability", "numerical stability report of the virtual plane's tools",
      vplane::harness::cmd_stability},
 };

@@ -21,6 +21,9 @@ harness_sources = files(
   'cmd_protocol.cpp',
   'cmd_table1.cpp',
   'cmd_memory.cpp',
+  'cmd_error_time.cpp',
+  'fit.cpp',
+  'target.cpp',
   'run_info.cpp',
 )
 vplane_exe = executable('vplane', harness_sources, build_info_h,
