@@ -37,7 +37,7 @@ class ExactRenderer final : public Renderer {
     render(counters);
   }
   std::vector<glm::vec4> image() const override { return image_; }
-  Bytes bytes() const override { return {{{"image", image_.capacity() * sizeof(glm::vec4)}}}; }
+  Bytes bytes() const override { return {{{"image", image_.capacity() * sizeof(glm::vec4)}}, {}}; }
   std::unique_ptr<Renderer> clone() const override { return std::make_unique<ExactRenderer>(*this); }
 
  private:

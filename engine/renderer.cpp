@@ -35,9 +35,22 @@ std::size_t Bytes::total() const {
   return t;
 }
 
+std::size_t Bytes::part(const std::string& name) const {
+  for (const auto& [n, b] : parts)
+    if (n == name) return b;
+  for (const auto& [n, b] : info)
+    if (n == name) return b;
+  return 0;
+}
+
 std::string Bytes::describe() const {
   std::ostringstream s;
   for (std::size_t i = 0; i < parts.size(); ++i) s << (i ? ", " : "") << parts[i].first << " " << parts[i].second;
+  if (!info.empty()) {
+    s << " (";
+    for (std::size_t i = 0; i < info.size(); ++i) s << (i ? ", " : "") << info[i].first << " " << info[i].second;
+    s << ")";
+  }
   return s.str();
 }
 

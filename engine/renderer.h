@@ -35,11 +35,15 @@ std::string_view method_name(Method);
 std::optional<Method> method_from_name(std::string_view);
 std::vector<std::string_view> method_names();
 
-// Bytes held, by structure, as the structures count them.
+// Bytes held, by structure, as the structures count them. `parts` add up
+// to the total; `info` are other views of the same bytes (e.g. nodes by
+// sizeof, where `parts` has them as the heap holds them), not added.
 struct Bytes {
   std::vector<std::pair<std::string, std::size_t>> parts;
+  std::vector<std::pair<std::string, std::size_t>> info;
   std::size_t total() const;
-  std::string describe() const;  // "cells 123, samples 456"
+  std::size_t part(const std::string& name) const;  // parts, then info; 0 if absent
+  std::string describe() const;  // "cells 123, samples 456 (nodes by sizeof 789)"
 };
 
 class Renderer {

@@ -98,11 +98,15 @@ class SbRenderer final : public Renderer {
   std::vector<glm::vec4> image() const override { return image_; }
 
   Bytes bytes() const override {
-    return {{{"nodes", store_.node_bytes()},
-             {"heap", store_.heap_bytes()},
-             {"index", store_.index_bytes()},
-             {"image", image_.capacity() * sizeof(glm::vec4)},
-             {"ray ends", ends_.capacity() * sizeof(RayEnd)}}};
+    // Nodes as the heap holds them (malloc's chunks for the list); by
+    // sizeof as information.
+    Bytes b;
+    b.parts = {{"nodes", store_.heap_bytes()},
+               {"index", store_.index_bytes()},
+               {"image", image_.capacity() * sizeof(glm::vec4)},
+               {"ray ends", ends_.capacity() * sizeof(RayEnd)}};
+    b.info = {{"nodes by sizeof", store_.node_bytes()}};
+    return b;
   }
 
   std::unique_ptr<Renderer> clone() const override { return std::make_unique<SbRenderer>(*this); }

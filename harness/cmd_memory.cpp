@@ -26,11 +26,7 @@ std::size_t heap_in_use() {
   return m.uordblks + m.hblkhd;
 }
 
-std::size_t part(const engine::Bytes& b, const std::string& name) {
-  for (const auto& [n, v] : b.parts)
-    if (n == name) return v;
-  return 0;
-}
+std::size_t part(const engine::Bytes& b, const std::string& name) { return b.part(name); }
 
 struct Measured {
   engine::Bytes bytes;
@@ -115,8 +111,9 @@ int cmd_memory(Args& args) {
       f.plane.layout = engine::Layout::faithful;
       c.plane.layout = engine::Layout::compact;
       const Measured vf = measure(engine::Method::vp, scene, f), vc = measure(engine::Method::vp, scene, c);
-      const double sb_nodes = double(part(sb.bytes, "nodes"));
-      const double sb_total = double(sb.bytes.total() - part(sb.bytes, "heap") - part(sb.bytes, "image"));
+      const double sb_nodes = double(part(sb.bytes, "nodes by sizeof"));
+      // Everything but the image (which vp computes from its cells).
+      const double sb_total = double(sb.bytes.total() - part(sb.bytes, "image"));
       auto plane_total = [&](const Measured& v) { return double(part(v.bytes, "cells") + part(v.bytes, "samples") + part(v.bytes, "index")); };
       const double model_paper = 1.5 * k * k / dz, model_machine = cell * k * k / (node * dz);
       const double rf = double(part(vf.bytes, "cells")) / sb_nodes, rc = double(part(vc.bytes, "cells")) / sb_nodes;
@@ -128,9 +125,9 @@ int cmd_memory(Args& args) {
           << fmt(err) << "," << part(vf.bytes, "cells") << "," << part(vf.bytes, "samples") << ","
           << part(vf.bytes, "index") << "," << vf.heap << "," << part(vc.bytes, "cells") << ","
           << part(vc.bytes, "samples") << "," << part(vc.bytes, "index") << "," << vc.heap << ","
-          << part(sb.bytes, "nodes") << "," << part(sb.bytes, "heap") << "," << sb_total << "," << sb.heap << ","
-          << part(sa.bytes, "nodes") << "," << (sa.bytes.total() - part(sa.bytes, "heap") - part(sa.bytes, "image")) << ","
-          << sa.heap << "\n";
+          << part(sb.bytes, "nodes by sizeof") << "," << part(sb.bytes, "nodes") << "," << sb_total << "," << sb.heap << ","
+          << part(sa.bytes, "nodes by sizeof") << "," << (sa.bytes.total() - part(sa.bytes, "image")) << "," << sa.heap
+          << "\n";
       md << "| " << k << " | " << dz << " | " << fmt(model_paper) << " | " << fmt(model_machine) << " | " << fmt(rf)
          << " | " << fmt(rc) << " | " << fmt(plane_total(vf) / sb_total) << " | " << fmt(plane_total(vc) / sb_total)
          << " | " << fmt(double(vf.heap) / double(sb.heap)) << " |\n";

@@ -52,7 +52,6 @@ std::string pct(double v) {
 
 }  // namespace
 
-// The protocol of Table I for the scale-S sloth (also used by tests).
 Protocol table1_protocol(int scale, int runs, const engine::PlaneConfig& plane, engine::Keep sb_samples) {
   const datasets::SlothGeometry g = datasets::sloth_geometry(scale);
   const int h = 197 * scale;

@@ -15,5 +15,6 @@ int cmd_protocol(Args& args);
 int cmd_table1(Args& args);
 int cmd_memory(Args& args);
 int cmd_error_time(Args& args);
+int cmd_scaling(Args& args);
 
 }  // namespace vplane::harness

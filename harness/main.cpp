@@ -31,6 +31,8 @@ const Entry entries[] = {
      vplane::harness::cmd_memory},
     {"error-time", "error against run time over K, step, level and policy, with fitted models",
      vplane::harness::cmd_error_time},
+    {"scaling", "time and memory of each Table I step against the volume's size and K",
+     vplane::harness::cmd_scaling},
     {"stability", "numerical stability report of the virtual plane's tools",
      vplane::harness::cmd_stability},
 };

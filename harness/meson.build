@@ -22,6 +22,7 @@ harness_sources = files(
   'cmd_table1.cpp',
   'cmd_memory.cpp',
   'cmd_error_time.cpp',
+  'cmd_scaling.cpp',
   'fit.cpp',
   'target.cpp',
   'run_info.cpp',

@@ -3,6 +3,8 @@
 
 usage: harness/plots.py table1 [DIR]     DIR/table1.csv + DIR/table1/*.png -> DIR/table1.png
        harness/plots.py memory [DIR]     DIR/memory.csv -> DIR/memory.png
+       harness/plots.py error-time [DIR] DIR/error_time.csv -> DIR/error_time.png
+       harness/plots.py scaling [DIR]    DIR/scaling.csv -> DIR/scaling.png
 
 DIR defaults to results/ beside this script. Files are written to a
 temporary name first and renamed, so a failed plot leaves nothing behind.
@@ -95,13 +97,131 @@ def memory(d):
     save(fig, os.path.join(d, "memory.png"))
 
 
+def error_time(d):
+    rows = read_csv(os.path.join(d, "error_time.csv"))
+    phantoms = list(dict.fromkeys(r["phantom"] for r in rows))
+    cols = 3
+    nrow = (len(phantoms) + cols - 1) // cols
+    fig, axes = plt.subplots(nrow, cols, figsize=(6 * cols, 4.5 * nrow), squeeze=False)
+    styles = {"exact": ("C3", "s"), "sb": ("C1", "^"), "sb-array": ("C2", "v"), "vp carry": ("C0", "o"), "vp paper": ("C4", "x")}
+    for ax, ph in zip(axes.flat, phantoms):
+        for label, (colour, marker) in styles.items():
+            method, _, policy = label.partition(" ")
+            sel = [r for r in rows if r["phantom"] == ph and r["method"] == method and (not policy or r["policy"] == policy)]
+            sel = [r for r in sel if float(r["rmse"]) > 0]
+            if not sel:
+                continue
+            ax.scatter([float(r["seconds"]) for r in sel], [float(r["rmse"]) for r in sel], c=colour, marker=marker,
+                       s=18, alpha=0.6, label=label)
+            front = sorted((r for r in sel if r["pareto"] == "1"), key=lambda r: float(r["seconds"]))
+            ax.plot([float(r["seconds"]) for r in front], [float(r["rmse"]) for r in front], "-", color=colour, lw=1)
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_title(ph)
+        ax.set_xlabel("seconds (median)")
+        ax.set_ylabel("rmse against the step-0.25 reference")
+        ax.legend(fontsize=7)
+    for ax in list(axes.flat)[len(phantoms):]:
+        ax.axis("off")
+    fig.suptitle("Error against run time; lines: each method's Pareto front")
+    save(fig, os.path.join(d, "error_time.png"))
+
+
+def log_slope(xs, ys):
+    """Least-squares slope of log y against log x (positive points only); None if under two distinct x."""
+    import math
+
+    pts = [(math.log(x), math.log(y)) for x, y in zip(xs, ys) if x > 0 and y > 0]
+    if len({x for x, _ in pts}) < 2:
+        return None
+    mx = sum(x for x, _ in pts) / len(pts)
+    my = sum(y for _, y in pts) / len(pts)
+    return sum((x - mx) * (y - my) for x, y in pts) / sum((x - mx) ** 2 for x, _ in pts)
+
+
+def scaling(d):
+    from matplotlib.ticker import NullFormatter
+
+    rows = read_csv(os.path.join(d, "scaling.csv"))
+    for r in rows:
+        r["voxels"] = 128 * 197 * 128 * int(r["scale"]) ** 3
+    dz = [r for r in rows if r["sweep"] == "dz"]
+    ks = [r for r in rows if r["sweep"] == "rate"]
+    methods = [m for m in ["vp", "sb", "sb-array", "exact"] if any(r["method"] == m for r in rows)]
+    colour = {m: f"C{i}" for i, m in enumerate(["vp", "sb", "sb-array", "exact"])}
+    fig = plt.figure(figsize=(16, 12))
+    grid = fig.add_gridspec(3, 4)
+
+    def series(sel, step, method, key, value):
+        pts = sorted((key(r), value(r)) for r in sel if r["step"] == step and r["method"] == method)
+        return [p[0] for p in pts], [p[1] for p in pts]
+
+    def label(method, xs, ys):
+        s = log_slope(xs, ys)
+        return method if s is None else f"{method} (slope {s:.2f})"
+
+    for j, step in enumerate(STEPS):
+        ax = fig.add_subplot(grid[0, j])
+        for m in methods:
+            xs, ys = series(dz, step, m, lambda r: r["voxels"], lambda r: float(r["median_s"]))
+            if xs:
+                ax.plot(xs, ys, "o-", color=colour[m], label=label(m, xs, ys))
+        ax.set_xscale("log")
+        ax.set_yscale("log")
+        ax.set_xlabel("voxels (scale S: 3.2M S^3; dz = 64 S)")
+        ax.set_title(f"({'abcd'[j]}) {step}: seconds against size")
+        if j == 0:
+            ax.set_ylabel("median seconds")
+        if ax.lines:
+            ax.legend(fontsize=7)
+        bx = fig.add_subplot(grid[1, j])
+        for m in methods:
+            xs, ys = series(ks, step, m, lambda r: int(r["rate"]), lambda r: float(r["median_s"]))
+            if m != "vp" and len(xs) == 1:  # exact does not depend on K: a reference line
+                bx.axhline(ys[0], color=colour[m], ls="--", label=f"{m} (K-independent)")
+            elif xs:
+                bx.plot(xs, ys, "o-", color=colour[m], label=label(m, xs, ys))
+        bx.set_xscale("log", base=2)
+        bx.set_yscale("log")
+        bx.set_xlabel("K (cells per pixel side), scale 1")
+        bx.set_title(f"({'abcd'[j]}) {step}: seconds against K")
+        if j == 0:
+            bx.set_ylabel("median seconds")
+        if bx.lines:
+            bx.legend(fontsize=7)
+    for col, (sel, key, xlabel, base) in enumerate(
+        [(dz, lambda r: r["voxels"], "voxels", 10), (ks, lambda r: int(r["rate"]), "K, scale 1", 2)]
+    ):
+        cx = fig.add_subplot(grid[2, 2 * col : 2 * col + 2])
+        for m in methods:
+            for step, style in (("initial", "o-"), ("refinement", "x--")):
+                xs, ys = series(sel, step, m, key, lambda r: float(r["bytes"]))
+                if len(xs) > 1:
+                    cx.plot(xs, ys, style, color=colour[m], label=label(f"{m} after {step}", xs, ys))
+                elif xs and step == "initial":
+                    cx.axhline(ys[0], color=colour[m], ls=":", label=f"{m} (one point)")
+        cx.set_xscale("log", base=base)
+        cx.set_yscale("log")
+        cx.set_xlabel(xlabel)
+        cx.set_ylabel("bytes held")
+        cx.set_title(f"bytes against {'size' if col == 0 else 'K'}")
+        if cx.lines:
+            cx.legend(fontsize=7, ncol=2)
+    for a in fig.axes:  # minor tick labels of log axes overlap
+        a.xaxis.set_minor_formatter(NullFormatter())
+        a.yaxis.set_minor_formatter(NullFormatter())
+    fig.tight_layout()
+    save(fig, os.path.join(d, "scaling.png"))
+
+
 def main(argv):
-    if len(argv) < 2 or argv[1] not in ("table1", "memory"):
+    commands = {"table1": table1, "memory": memory, "error-time": error_time, "scaling": scaling}
+    if len(argv) < 2 or argv[1] not in commands:
         print(__doc__, file=sys.stderr)
         return 2
     d = argv[2] if len(argv) > 2 else os.path.join(HERE, "..", "results")
     try:
-        {"table1": table1, "memory": memory}[argv[1]](d)
+        commands[argv[1]](d)
     except (OSError, KeyError, ValueError) as e:
         print(f"plots.py: error: {d}: {e}", file=sys.stderr)
         return 1

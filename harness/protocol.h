@@ -60,4 +60,8 @@ struct ResolvedStep {
 std::vector<ResolvedStep> resolve_steps(const Protocol& p, const engine::Scene& scene,
                                         const engine::SceneState& initial);
 
+// The paper's Table I protocol on the scale-S sloth phantom, regions from
+// its geometry (harness/cmd_table1.cpp; also used by `vplane scaling`).
+Protocol table1_protocol(int scale, int runs, const engine::PlaneConfig& plane, engine::Keep sb_samples);
+
 }  // namespace vplane::harness

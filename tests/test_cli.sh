@@ -304,5 +304,32 @@ bad "table1 bad rate" "--rate" table1 --rate 1 --no-images --out .
 bad "memory bad size" "--size" memory --size 1 --out .
 bad "memory missing directory" "no/dir" memory --out no/dir
 
+# error-time: a small sweep, its model, and render --target-rmse reading it.
+mkdir et
+ok "error-time" error-time --phantoms thin-sheet,slabs --rates 2,4 --runs 1 --out et 2>/dev/null
+if [ "$(grep -vc "^#" et/error_time.csv)" -eq 85 ] && grep -q '"thin-sheet"' et/error_time_model.json &&
+  grep -q 'vp rmse = d K^-p + e h^q' et/error_time.md; then
+  passed=$((passed + 1)); else fail "error-time: files incomplete: $(head -3 et/error_time.csv)"; fi
+ok "render --target-rmse" render sloth.vdb --method vp --target-rmse 0.3 --model et/error_time_model.json --model-phantom slabs --out t.png &&
+  expect_stdout "render --target-rmse reports" "against the step-0.25 reference"
+rm -f t.png
+bad "render --target-rmse without vp" "--target-rmse" render sloth.vdb --target-rmse 0.1 --out bad.png
+bad "render --target-rmse with --rate" "--target-rmse" render sloth.vdb --method vp --rate 8 --target-rmse 0.1 --out bad.png
+bad "render --target-rmse missing model" "nomodel.json" render sloth.vdb --method vp --target-rmse 0.1 --model nomodel.json --out bad.png
+bad "render --target-rmse unknown phantom" "bogus" render sloth.vdb --method vp --target-rmse 0.1 --model et/error_time_model.json --model-phantom bogus --out bad.png
+rm -rf et
+bad "error-time unknown phantom" "bogus" error-time --phantoms bogus --out .
+bad "error-time bad rates" "--rates" error-time --rates 2,x --out .
+
+# scaling: one scale, one K, and bad input.
+mkdir sc
+ok "scaling" scaling --scales 1 --rates 2 --runs 1 --out sc 2>/dev/null
+if grep -q '^sweep,' sc/scaling.csv && grep -q '^# commit: ' sc/scaling.csv && [ -s sc/scaling.md ]; then
+  passed=$((passed + 1)); else fail "scaling: files incomplete: $(head -12 sc/scaling.csv)"; fi
+rm -rf sc
+bad "scaling bad scale" "--scales" scaling --scales 0 --out .
+bad "scaling bad rates" "--rates" scaling --rates 1 --out .
+bad "scaling missing directory" "no/dir" scaling --out no/dir
+
 echo "$passed passed, $failures failed"
 [ "$failures" -eq 0 ]

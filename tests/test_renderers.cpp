@@ -399,9 +399,7 @@ TEST(Renderers, TheSampleBufferHoldsEverySampleAlongTheRay) {
     auto sb = engine::make_renderer(engine::Method::sb, *w.scene, w.base, ro);
     engine::Counters c;
     sb->render(c);
-    std::size_t nodes = 0;
-    for (const auto& [name, b] : sb->bytes().parts)
-      if (name == "nodes") nodes = b / sizeof(engine::NodeList::Node);
+    const std::size_t nodes = sb->bytes().part("nodes by sizeof") / sizeof(engine::NodeList::Node);
     // Coarse level: 32 / 2 samples along every ray; visible ones only: as composited.
     if (keep == engine::Keep::all) {
       EXPECT_EQ(nodes, pixels * 16);
