@@ -750,7 +750,58 @@ class PlaneT final : public VirtualPlane::Impl {
     p.log_t = l;
     // Counts already right (an edit too small to move a cell): nothing to do.
     if (!change && new_filled == p.filled) return;
-    apply_counts(p, a, target, new_filled, st, preferred);
+    if (config.path == PathKind::bayer && preferred.empty())
+      apply_counts_bayer(p, a, target, new_filled, st);
+    else
+      apply_counts(p, a, target, new_filled, st, preferred);
+  }
+
+  // apply_counts for the Bayer path in one pass over the cells: on this path
+  // a sample gives up the last of its cells and takes the first of a pool,
+  // and the pool (freed cells, then as many vacant ones as the pixel fills
+  // up by) is consumed in path order, so each cell can be decided, and
+  // handed to the first sample still short of cells, as the scan meets it.
+  // Gives exactly apply_counts' cells.
+  void apply_counts_bayer(Pixel& p, std::size_t a, const std::vector<int>& target, int new_filled, EditStats& st) {
+    Scratch& s = scratch();
+    const int n = path.cells();
+    const std::size_t m = p.samples.size() - a;
+    s.offset.resize(m);  // counts before the edit
+    for (std::size_t k = 0; k < m; ++k) s.offset[k] = p.samples[a + k].count;
+    s.cursor.assign(m, 0);  // cells of each giver met so far
+    int need = std::max(0, new_filled - p.filled);  // vacant cells that join the pool
+    std::size_t taker = 0;  // first sample (index from a) still short of cells
+    auto advance = [&] {
+      while (taker < m && int(p.samples[a + taker].count) >= target[taker]) ++taker;
+    };
+    advance();
+    for (int pos = 0; pos < n; ++pos) {
+      const int c = path.cell(pos);
+      const std::int64_t j = L::owner(p, c);
+      bool from_giver = false;
+      if (j < 0) {
+        if (need == 0) continue;
+        --need;
+      } else {
+        if (static_cast<std::size_t>(j) < a) continue;
+        const std::size_t k = static_cast<std::size_t>(j) - a;
+        // A giver keeps its first `target` cells, in path order.
+        if (s.offset[k] <= target[k] || s.cursor[k]++ < target[k]) continue;
+        from_giver = true;
+        ++st.cells_written;  // released
+      }
+      if (taker < m) {
+        L::assign(p, c, a + taker);
+        ++p.samples[a + taker].count;
+        ++st.cells_written;  // taken
+        advance();
+      } else if (from_giver) {
+        L::vacate(p, c);  // the pixel holds fewer cells now
+      }
+    }
+    for (std::size_t k = 0; k < m; ++k)
+      if (s.offset[k] > target[k]) p.samples[a + k].count = static_cast<std::uint16_t>(target[k]);
+    p.filled = static_cast<std::uint16_t>(new_filled);
   }
 
   // `preferred`: vacant cells (in path order) that the pixel fills first
