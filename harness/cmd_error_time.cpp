@@ -250,6 +250,7 @@ int cmd_error_time(Args& args) {
          << r.policy << " | " << r.step << " | " << r.level << " | " << fmt(r.seconds) << " | " << fmt(r.rmse) << " |\n";
   md << "\n" << info.markdown_line();
   model["reference"] = {{"step", 0.25}, {"termination", 1e-6}};
+  for (const auto& [k, v] : info.fields()) model["run"][k] = v;
   datasets::write_file_atomically((fs::path(out) / "error_time.csv").string(), [&](std::ostream& o) { o << csv.str(); });
   datasets::write_file_atomically((fs::path(out) / "error_time.md").string(), [&](std::ostream& o) { o << md.str(); });
   datasets::write_file_atomically((fs::path(out) / "error_time_model.json").string(),

@@ -20,6 +20,7 @@
 #include "harness/commands.h"
 #include "harness/image_io.h"
 #include "harness/options.h"
+#include "harness/run_info.h"
 #include "harness/scene_setup.h"
 #include "harness/target.h"
 
@@ -177,6 +178,7 @@ int cmd_render(Args& args) {
     stats["target_met"] = err.rmse <= want;
   }
   stats["peak_rss"] = peak_rss_bytes();
+  for (const auto& [k, v] : run_info().fields()) stats["run"][k] = v;
   write_image(out, w, h, img);
   if (auto s = args.get("stats"))
     datasets::write_file_atomically(*s, [&](std::ostream& o) { o << stats.dump(2) << "\n"; });

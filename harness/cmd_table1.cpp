@@ -190,6 +190,8 @@ int cmd_table1(Args& args) {
   else {
     md << "Missed (measured above):\n\n";
     for (const auto& m : missed) md << "* " << m << "\n";
+    md << "\nWhy, from a profiler, and what was done about it: [results/README.md](README.md), \"What Table I "
+          "shows\".\n";
   }
   md << "\n" << info.markdown_line();
   datasets::write_file_atomically((fs::path(out) / "table1.csv").string(), [&](std::ostream& o) { o << csv.str(); });
