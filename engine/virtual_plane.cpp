@@ -39,6 +39,20 @@ double carry_bound(std::span<const SampleRecord> samples, int cells) {
   return worst / (2.0 * cells);
 }
 
+double carry_bound(std::span<const Sample> samples, int cells) {
+  double worst = 0.0;
+  for (int ch = 0; ch < 3; ++ch) {
+    double tv = 0.0;
+    for (std::size_t j = 0; j < samples.size(); ++j) {
+      const double c = quantize_channel(samples[j].colour[ch]) / 255.0;
+      const double next = j + 1 < samples.size() ? quantize_channel(samples[j + 1].colour[ch]) / 255.0 : 0.0;
+      tv += std::abs(c - next);
+    }
+    worst = std::max(worst, tv);
+  }
+  return worst / (2.0 * cells);
+}
+
 namespace {
 
 constexpr std::uint16_t no_slot = 0xFFFF;

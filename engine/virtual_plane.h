@@ -185,5 +185,8 @@ class VirtualPlane {
 // (1 / 2N) sum_j |C_j - C_{j+1}| (C_{n+1} = 0), the largest over channels,
 // with colours as the cells hold them (8 bits).
 double carry_bound(std::span<const SampleRecord> samples, int cells);
+// The same for a ray's samples as a renderer produces them (colours
+// quantized as the cells would hold them).
+double carry_bound(std::span<const Sample> samples, int cells);
 
 }  // namespace vplane::engine

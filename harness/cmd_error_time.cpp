@@ -125,11 +125,7 @@ int cmd_error_time(Args& args) {
     if (phantoms.empty()) throw datasets::InputError(args.command(), "--phantoms is empty");
   }
   const std::vector<int> rates = parse_list(args.get_or("rates", "2,4,8,16,32"), "--rates", 2, 64);
-  std::string out = args.get_or("out", "");
-  if (out.empty()) {
-    const char* root = std::getenv("VPLANE_ROOT");
-    out = root ? (fs::path(root) / "results").string() : "results";
-  }
+  const std::string out = results_dir(args.get_or("out", ""));
   datasets::check_output_directory((fs::path(out) / "error_time.csv").string());
   const auto tf = datasets::TransferFunction::sloth_default();
   const double steps[] = {0.5, 1.0, 2.0};

@@ -69,11 +69,7 @@ int cmd_memory(Args& args) {
     return 0;
   }
   const int n = static_cast<int>(args.get_int("size", 32, 4, 512));
-  std::string out = args.get_or("out", "");
-  if (out.empty()) {
-    const char* root = std::getenv("VPLANE_ROOT");
-    out = root ? (fs::path(root) / "results").string() : "results";
-  }
+  const std::string out = results_dir(args.get_or("out", ""));
   datasets::check_output_directory((fs::path(out) / "memory.csv").string());
   const double cell = sizeof(engine::VirtualCell), node = sizeof(engine::NodeList::Node);
   std::ostringstream csv;

@@ -87,11 +87,7 @@ int cmd_render(Args& args) {
   if (args.get("target-rmse")) {
     const double e = args.get_double("target-rmse", 0.01, 1e-6, 1.0);
     std::string model = args.get_or("model", "");
-    if (model.empty()) {
-      const char* root = std::getenv("VPLANE_ROOT");
-      model = root ? (std::filesystem::path(root) / "results" / "error_time_model.json").string()
-                   : "results/error_time_model.json";
-    }
+    if (model.empty()) model = (std::filesystem::path(results_dir("")) / "error_time_model.json").string();
     target = choose_for_target(e, model, args.get_or("model-phantom", "sloth"), vol->dims(), so.step);
     pc.rate = target->rate;
     if (target->factor > 1) compress = CompressSpec{2, target->factor};

@@ -154,11 +154,7 @@ int cmd_scaling(Args& args) {
   const int runs = static_cast<int>(args.get_int("runs", 3, 1, 1000));
   const std::vector<int> scales = parse_list_option(args, "scales", "1,2,4", 1, 8);
   const std::vector<int> rates = parse_list_option(args, "rates", "2,4,8,16,32", 2, 64);
-  std::string out = args.get_or("out", "");
-  if (out.empty()) {
-    const char* root = std::getenv("VPLANE_ROOT");
-    out = root ? (fs::path(root) / "results").string() : "results";
-  }
+  const std::string out = results_dir(args.get_or("out", ""));
   const std::string csv_path = (fs::path(out) / "scaling.csv").string();
   const std::string md_path = (fs::path(out) / "scaling.md").string();
   datasets::check_output_directory(csv_path);

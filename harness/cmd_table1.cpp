@@ -116,11 +116,7 @@ int cmd_table1(Args& args) {
   const int runs = static_cast<int>(args.get_int("runs", 5, 1, 1000));
   engine::PlaneConfig pc = plane_config_from(args);
   const engine::Keep keep = parse_keep(args.get_or("sb-samples", "all"), args.command() + " --sb-samples");
-  std::string out = args.get_or("out", "");
-  if (out.empty()) {
-    const char* root = std::getenv("VPLANE_ROOT");
-    out = root ? (fs::path(root) / "results").string() : "results";
-  }
+  const std::string out = results_dir(args.get_or("out", ""));
   Protocol p = table1_protocol(scale, runs, pc, keep);
   RunOptions ro;
   ro.warmup = static_cast<int>(args.get_int("warmup", 1, 0, 100));

@@ -56,17 +56,7 @@ long long count_outside_bound(const engine::Scene& scene, const engine::SceneSta
       s.clear();
       engine::Counters c;
       scene.walk(state, x, y, 0, 0.0, s, c);
-      double tv = 0.0;
-      for (int ch = 0; ch < 3; ++ch) {
-        double t = 0.0;
-        for (std::size_t j = 0; j < s.size(); ++j) {
-          const double a = engine::quantize_channel(s[j].colour[ch]) / 255.0;
-          const double b = j + 1 < s.size() ? engine::quantize_channel(s[j + 1].colour[ch]) / 255.0 : 0.0;
-          t += std::abs(a - b);
-        }
-        tv = std::max(tv, t);
-      }
-      const double colour_bound = tv / (2.0 * cells) + 0.5 / 255.0 + slack + 1e-6;
+      const double colour_bound = engine::carry_bound(s, cells) + 0.5 / 255.0 + slack + 1e-6;
       const double alpha_bound = 0.5 / cells + slack + 1e-6;
       const std::size_t i = static_cast<std::size_t>(y) * w + x;
       bool out = std::abs(vp[i].a - exact[i].a) > alpha_bound;

@@ -1,5 +1,6 @@
 #include "harness/run_info.h"
 
+#include <cstdlib>
 #include <ctime>
 #include <fstream>
 #include <sstream>
@@ -36,6 +37,12 @@ RunInfo run_info() {
   std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&now));
   r.date = buf;
   return r;
+}
+
+std::string results_dir(const std::string& out_flag) {
+  if (!out_flag.empty()) return out_flag;
+  const char* root = std::getenv("VPLANE_ROOT");
+  return root && *root ? std::string(root) + "/results" : std::string("results");
 }
 
 std::vector<std::pair<std::string, std::string>> RunInfo::fields() const {

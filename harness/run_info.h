@@ -18,4 +18,8 @@ struct RunInfo {
 
 RunInfo run_info();
 
+// Where results go when --out is not given: $VPLANE_ROOT/results under
+// harness/run (the checkout's results/), ./results otherwise.
+std::string results_dir(const std::string& out_flag);
+
 }  // namespace vplane::harness

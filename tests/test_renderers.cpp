@@ -131,17 +131,7 @@ double vp_bound(const engine::Scene& scene, const engine::SceneState& st, int x,
   std::vector<engine::Sample> s;
   engine::Counters c;
   scene.walk(st, x, y, 0, 0.0, s, c);
-  double tv = 0.0;
-  for (int ch = 0; ch < 3; ++ch) {
-    double t = 0.0;
-    for (std::size_t j = 0; j < s.size(); ++j) {
-      const double a = engine::quantize_channel(s[j].colour[ch]) / 255.0;
-      const double b = j + 1 < s.size() ? engine::quantize_channel(s[j + 1].colour[ch]) / 255.0 : 0.0;
-      t += std::abs(a - b);
-    }
-    tv = std::max(tv, t);
-  }
-  return tv / (2.0 * n) + 0.5 / 255.0 + 1e-5;
+  return engine::carry_bound(std::span<const engine::Sample>(s), n) + 0.5 / 255.0 + 1e-5;
 }
 
 double max_diff(const std::vector<glm::vec4>& a, const std::vector<glm::vec4>& b) {
