@@ -10,17 +10,26 @@ test_modules = {
   'scene' : {'sources' : files('test_scene.cpp'), 'deps' : [engine_dep]},
   'renderers' : {'sources' : files('test_renderers.cpp'), 'deps' : [engine_dep]},
 }
+# Every test knows the source tree (shipped data files), and sanitizer
+# builds (-Db_sanitize=address,undefined) fail on any report but the
+# library leaks listed in lsan.supp.
+test_env = environment()
+test_env.set('VPLANE_SOURCE_ROOT', meson.project_source_root())
+test_env.set('LSAN_OPTIONS', 'suppressions=' + meson.current_source_dir() / 'lsan.supp')
+test_env.set('UBSAN_OPTIONS', 'print_stacktrace=1:halt_on_error=1')
+test_env.set('ASAN_OPTIONS', 'detect_leaks=1:abort_on_error=0')
+
 foreach name, t : test_modules
   exe = executable('test_' + name, t['sources'],
     include_directories : top_inc,
     dependencies : t['deps'] + [gtest_dep])
-  test(name, exe, suite : name, timeout : 600,
+  test(name, exe, suite : name, timeout : 600, env : test_env,
     workdir : meson.current_build_dir())
 endforeach
 
 # End-to-end checks of the command-line tool (bad input, outputs, vdb_print).
 test('cli', find_program('test_cli.sh'), args : [vplane_exe.full_path()],
-  suite : 'cli', timeout : 600, depends : vplane_exe,
+  suite : 'cli', timeout : 600, depends : vplane_exe, env : test_env,
   workdir : meson.current_build_dir())
 
 # Microbenchmarks (-Dbench=enabled; run with `meson test -C build --benchmark`).
