@@ -395,6 +395,8 @@ class PlaneT final : public VirtualPlane::Impl {
     EditStats st;
     if (!(factor >= 0.0) || !std::isfinite(factor))
       throw std::invalid_argument("virtual plane: opacity factor must be finite and >= 0");
+    if (sel.mask && sel.mask->size() != static_cast<std::size_t>(config.width) * config.height)
+      throw std::invalid_argument("virtual plane: the selection mask must have one entry per pixel");
     const int x0 = std::max(sel.x0, 0), y0 = std::max(sel.y0, 0);
     const int x1 = std::min(sel.x1, config.width), y1 = std::min(sel.y1, config.height);
     std::vector<std::pair<std::size_t, double>> edits;
@@ -939,31 +941,39 @@ class PlaneT final : public VirtualPlane::Impl {
     }
   }
 
+  // A takes the fraction q of the cells of every sample behind it, each
+  // sample's share rounded on its own as the paper's steps are, and q of the
+  // vacant cells (design notes section 1: without them a pixel whose ray did
+  // not saturate comes out wrong).
   void paper_intensify(Pixel& p, std::size_t a, float o_new, EditStats& st) {
     const double q = intensify_fraction(p.samples[a].opacity, o_new);
     p.samples[a].opacity = o_new;
-    // Every cell behind A, owned by a later sample or vacant, in path order.
-    std::vector<int> behind;
+    // groups[0]: the vacant cells; groups[k]: sample a + k's; each in path order.
+    std::vector<std::vector<int>> groups(p.samples.size() - a);
     for (int pos = 0; pos < path.cells(); ++pos) {
       const int c = path.cell(pos);
       const std::int64_t j = L::owner(p, c);
-      if (j < 0 || static_cast<std::size_t>(j) > a) behind.push_back(c);
+      if (j < 0)
+        groups[0].push_back(c);
+      else if (static_cast<std::size_t>(j) > a)
+        groups[static_cast<std::size_t>(j) - a].push_back(c);
     }
-    const int take = paper_share(static_cast<int>(behind.size()), q);
-    pick(config.path, true, static_cast<int>(behind.size()), take, scratch().idx);
-    for (int i : scratch().idx) {
-      const int c = behind[static_cast<std::size_t>(i)];
-      const std::int64_t j = L::owner(p, c);
-      if (j < 0) {
-        ++p.filled;
-      } else {
-        const auto ju = static_cast<std::size_t>(j);
-        if (--p.samples[ju].count == 0) L::release_slot(p, ju);
+    for (std::size_t g = 0; g < groups.size(); ++g) {
+      const std::vector<int>& cells = groups[g];
+      const int m = static_cast<int>(cells.size());
+      pick(config.path, true, m, paper_share(m, q), scratch().idx);
+      for (int i : scratch().idx) {
+        if (g == 0) {
+          ++p.filled;
+        } else {
+          const std::size_t j = a + g;
+          if (--p.samples[j].count == 0) L::release_slot(p, j);
+        }
+        L::assign(p, cells[static_cast<std::size_t>(i)], a);
+        ++p.samples[a].count;
       }
-      L::assign(p, c, a);
-      ++p.samples[a].count;
+      st.cells_written += scratch().idx.size();
     }
-    st.cells_written += scratch().idx.size();
   }
 
   // The paper's refinement: bring A to the B's composite opacity, then B_i

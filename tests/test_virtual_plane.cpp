@@ -482,3 +482,16 @@ TEST(CarryTable, CountsExactlyAsCarryFilled) {
     EXPECT_EQ(t.count(-INFINITY), n);
   }
 }
+
+TEST(VirtualPlane, SelectionMaskMustCoverThePlane) {
+  VirtualPlane vp(PlaneConfig{4, 3, 8, Layout::compact, Policy::carry, PathKind::bayer});
+  std::vector<Sample> s = {{glm::vec3(1), 0.5, 3, 10}};
+  vp.fill(1, 1, s);
+  const std::vector<std::uint8_t> small(11, 1), right(12, 1);
+  Selection bad;
+  bad.mask = &small;
+  EXPECT_THROW(vp.scale_opacity(bad, 0.5), std::invalid_argument);
+  Selection good;
+  good.mask = &right;
+  EXPECT_EQ(vp.scale_opacity(good, 0.5).pixels, 1u);
+}
