@@ -329,6 +329,8 @@ class PlaneT final : public VirtualPlane::Impl {
     Pixel& p = get(x, y);
     std::size_t written = 0;
     const int n = path.cells();
+    // One allocation for the batch, of the size it needs (no doubling).
+    p.samples.reserve(p.samples.size() + in.size());
     for (const Sample& s : in) {
       p.samples.push_back(record(s));
       const double o = p.samples.back().opacity;
