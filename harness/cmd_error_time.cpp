@@ -19,6 +19,7 @@
 #include "harness/commands.h"
 #include "harness/fit.h"
 #include "harness/image_io.h"
+#include "harness/interrupt.h"
 #include "harness/run_info.h"
 
 namespace vplane::harness {
@@ -162,6 +163,7 @@ int cmd_error_time(Args& args) {
         for (int k : rates)
           for (auto pol : {engine::Policy::carry, engine::Policy::paper}) configs.emplace_back(engine::Method::vp, k, pol);
         for (const auto& [m, k, pol] : configs) {
+          if (interrupted()) break;
           engine::RendererOptions ro;
           if (k > 0) ro.plane.rate = k;
           ro.plane.policy = pol;
@@ -252,6 +254,11 @@ int cmd_error_time(Args& args) {
   datasets::write_file_atomically((fs::path(out) / "error_time_model.json").string(),
                                   [&](std::ostream& o) { o << model.dump(2) << "\n"; });
   std::printf("%s", md.str().c_str());
+  if (interrupted()) {
+    std::fprintf(stderr, "vplane: error-time: interrupted by %s; the configurations measured before it are in %s\n",
+                 interrupt_name(), out.c_str());
+    return 130;
+  }
   return 0;
 }
 

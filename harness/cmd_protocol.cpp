@@ -7,6 +7,7 @@
 #include "datasets/atomic_file.h"
 #include "datasets/error.h"
 #include "harness/commands.h"
+#include "harness/interrupt.h"
 #include "harness/protocol_runner.h"
 #include "harness/run_info.h"
 
@@ -37,14 +38,29 @@ int cmd_protocol(Args& args) {
     throw datasets::InputError(p.path, "no output directory: give --out DIR or \"out\" in the protocol");
   const ProtocolRun run = run_protocol(p, ro);
   const RunInfo info = run_info();
-  const std::string md = steps_markdown(p, run) + "\n" + info.markdown_line();
+  std::string unfinished;
+  for (const auto& u : run.unfinished) unfinished += (unfinished.empty() ? "" : ", ") + u;
+  const std::string stopped =
+      run.interrupted ? "interrupted by " + std::string(interrupt_name()) + "; not run: " + unfinished : "";
+  if (run.interrupted && run.rows.empty()) {
+    std::fprintf(stderr, "vplane: protocol %s: %s; no step finished, nothing written\n", p.path.c_str(), stopped.c_str());
+    return 130;
+  }
+  const std::string md = steps_markdown(p, run) + (stopped.empty() ? "" : "\n**" + stopped + ".**\n") + "\n" +
+                         info.markdown_line();
   // Each whole or not at all.
-  datasets::write_file_atomically((std::filesystem::path(ro.out) / "steps.csv").string(),
-                                  [&](std::ostream& o) { o << info.csv_comment() << steps_csv(run); });
+  datasets::write_file_atomically((std::filesystem::path(ro.out) / "steps.csv").string(), [&](std::ostream& o) {
+    o << info.csv_comment() << (stopped.empty() ? "" : "# " + stopped + "\n") << steps_csv(run);
+  });
   datasets::write_file_atomically((std::filesystem::path(ro.out) / "steps.md").string(),
                                   [&](std::ostream& o) { o << md; });
   std::printf("%s", md.c_str());
   std::printf("wrote %s/steps.csv, steps.md and %zu images\n", ro.out.c_str(), run.rows.size() * 2);
+  if (run.interrupted) {
+    std::fprintf(stderr, "vplane: protocol %s: %s; the finished steps are in %s/steps.csv\n", p.path.c_str(),
+                 stopped.c_str(), ro.out.c_str());
+    return 130;
+  }
   return 0;
 }
 

@@ -15,6 +15,7 @@
 #include "datasets/error.h"
 #include "engine/sample_buffer.h"
 #include "harness/commands.h"
+#include "harness/interrupt.h"
 #include "harness/protocol_runner.h"
 #include "harness/run_info.h"
 #include "harness/scene_setup.h"
@@ -360,12 +361,19 @@ int cmd_scaling(Args& args) {
           "remaining scales:\n\n";
     for (const std::string& d : dropped) md << "* " << d << "\n";
   }
+  if (interrupted())
+    md << "\n**Interrupted by " << interrupt_name() << ": only the sweep points above finished.**\n";
   md << "\n" << info.markdown_line();
 
   datasets::write_file_atomically(csv_path, [&](std::ostream& o) { o << csv.str(); });
   datasets::write_file_atomically(md_path, [&](std::ostream& o) { o << md.str(); });
   std::printf("%s", md.str().c_str());
   std::printf("wrote %s and %s\n", csv_path.c_str(), md_path.c_str());
+  if (interrupted()) {
+    std::fprintf(stderr, "vplane: scaling: interrupted by %s; the finished sweep points are in %s\n", interrupt_name(),
+                 csv_path.c_str());
+    return 130;
+  }
   return 0;
 }
 

@@ -13,6 +13,7 @@
 #include "datasets/transfer_function.h"
 #include "harness/commands.h"
 #include "harness/image_io.h"
+#include "harness/interrupt.h"
 #include "harness/options.h"
 #include "harness/protocol_runner.h"
 #include "harness/run_info.h"
@@ -156,6 +157,10 @@ int cmd_table1(Args& args) {
   for (const PaperRow& pr : paper) {
     const MethodStep *vp = run.find(pr.step, "vp"), *sb = run.find(pr.step, "sb"), *sa = run.find(pr.step, "sb-array"),
                      *ex = run.find(pr.step, "exact");
+    if (!vp || !sb || !sa || !ex) {  // not run (interrupted)
+      md << "| " << pr.step << " | " << pr.vp << " | " << pr.sb << " | " << pct(pr.accel) << " | not run | | | | | | |\n";
+      continue;
+    }
     const double v = vp->median(), b = sb->median(), a = sa->median(), e = ex->median();
     const double acc_b = 100.0 * (b - v) / v, acc_a = 100.0 * (a - v) / v;
     md << "| " << pr.step << " | " << pr.vp << " | " << pr.sb << " | " << pct(pr.accel) << " | " << fmt(v) << " | "
@@ -189,11 +194,25 @@ int cmd_table1(Args& args) {
     md << "\nWhy, from a profiler, and what was done about it: [results/README.md](README.md), \"What Table I "
           "shows\".\n";
   }
+  if (run.interrupted) {
+    std::string u;
+    for (const auto& n : run.unfinished) u += (u.empty() ? "" : ", ") + n;
+    md << "\n**Interrupted by " << interrupt_name() << "; not run: " << u << ".**\n";
+  }
   md << "\n" << info.markdown_line();
+  if (run.interrupted && run.rows.empty()) {
+    std::fprintf(stderr, "vplane: table1: interrupted by %s; no step finished, nothing written\n", interrupt_name());
+    return 130;
+  }
   datasets::write_file_atomically((fs::path(out) / "table1.csv").string(), [&](std::ostream& o) { o << csv.str(); });
   datasets::write_file_atomically((fs::path(out) / "table1.md").string(), [&](std::ostream& o) { o << md.str(); });
   std::printf("%s", md.str().c_str());
   std::printf("wrote %s/table1.csv and table1.md\n", out.c_str());
+  if (run.interrupted) {
+    std::fprintf(stderr, "vplane: table1: interrupted by %s; the finished steps are in %s/table1.csv\n",
+                 interrupt_name(), out.c_str());
+    return 130;
+  }
   return 0;
 }
 

@@ -7,6 +7,7 @@
 
 #include "datasets/error.h"
 #include "harness/commands.h"
+#include "harness/interrupt.h"
 
 namespace {
 
@@ -46,6 +47,7 @@ int usage(std::FILE* out) {
 }  // namespace
 
 int main(int argc, char** argv) {
+  vplane::harness::install_interrupt_handlers();
   if (argc < 2) return usage(stderr);
   const std::string name = argv[1];
   if (name == "help" || name == "--help" || name == "-h") return usage(stdout);

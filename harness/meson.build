@@ -26,6 +26,7 @@ harness_sources = files(
   'fit.cpp',
   'target.cpp',
   'run_info.cpp',
+  'interrupt.cpp',
 )
 vplane_exe = executable('vplane', harness_sources, build_info_h,
   include_directories : top_inc,

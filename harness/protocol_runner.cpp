@@ -13,6 +13,7 @@
 #include "datasets/phantom.h"
 #include "datasets/volume_io.h"
 #include "harness/image_io.h"
+#include "harness/interrupt.h"
 #include "harness/scene_setup.h"
 
 namespace vplane::harness {
@@ -132,8 +133,8 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
   for (std::size_t k = 0; k < steps.size(); ++k) {
     const ResolvedStep& s = steps[k];
     std::vector<MethodStep> rows(p.methods.size());
-    for (int run_i = -options.warmup; run_i < p.runs; ++run_i)
-      for (std::size_t m = 0; m < p.methods.size(); ++m) {
+    for (int run_i = -options.warmup; run_i < p.runs && !interrupted(); ++run_i)
+      for (std::size_t m = 0; m < p.methods.size() && !interrupted(); ++m) {
         std::unique_ptr<engine::Renderer> r =
             k == 0 ? engine::make_renderer(p.methods[m], scene, setup.state, ro) : current[m]->clone();
         engine::Counters c;
@@ -145,6 +146,12 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
         rows[m].counters = c;
         if (run_i + 1 == p.runs) current[m] = std::move(r);
       }
+    if (interrupted()) {  // this step is not whole: keep the finished ones only
+      run.interrupted = true;
+      for (std::size_t u = k; u < steps.size(); ++u) run.unfinished.push_back(steps[u].step->name);
+      std::fprintf(stderr, "protocol: %s: stopping; finished %zu of %zu steps\n", interrupt_name(), k, steps.size());
+      break;
+    }
     std::vector<glm::vec4> truth;
     const engine::SceneState* truth_state = nullptr;
     if (has_exact) {

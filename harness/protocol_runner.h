@@ -40,6 +40,10 @@ struct ProtocolRun {
   int width = 0, height = 0;
   std::vector<MethodStep> rows;             // step-major, methods in the listed order
   std::vector<std::vector<glm::vec4>> truth;  // the exact image of each step
+  // Stopped by SIGINT or SIGTERM: `rows` holds the steps that finished, and
+  // `unfinished` names the others.
+  bool interrupted = false;
+  std::vector<std::string> unfinished;
   const MethodStep* find(const std::string& step, const std::string& method) const;
 };
 

@@ -288,6 +288,18 @@ bad_protocol "protocol huge step" "step" '{"volume": "sloth.vdb", "step": 1e300,
 bad_protocol "protocol depth beyond keys" "depth" '{"volume": "sloth.vdb", "step": 0.2, "methods": ["vp"], "steps": [{"op": "render"}, {"op": "reduce", "factor": 0, "depth": [858993459.2, 9e8]}]}'
 bad "protocol missing file" nothere.json protocol nothere.json --out pout
 
+# SIGINT during a protocol: exit 130, a clear line, and only whole results.
+cat > slow.json <<'JSON'
+{"volume": "sloth.vdb", "runs": 200, "methods": ["vp", "sb", "exact"],
+ "steps": [{"name": "initial", "op": "render", "compress": {"axis": "z"}}, {"name": "r", "op": "reduce", "factor": 0.5}]}
+JSON
+timeout --preserve-status -s INT 3 "$vplane" protocol slow.json --out slow >"$out" 2>"$err"
+rc=$?
+if [ $rc -eq 130 ] && grep -q "interrupted by SIGINT" "$err" && [ -z "$(find . -name '*.tmp*')" ] &&
+  { [ ! -e slow/steps.csv ] || grep -q '^# interrupted by SIGINT' slow/steps.csv; }; then
+  passed=$((passed + 1)); else fail "protocol SIGINT: exit $rc: $(tail -2 "$err")"; fi
+rm -rf slow slow.json
+
 # table1 and memory: quick runs, their files, and bad input.
 mkdir t1 mem
 ok "table1" table1 --runs 1 --warmup 0 --no-images --out t1 2>/dev/null
