@@ -38,11 +38,7 @@ struct Row {
   bool pareto = false;
 };
 
-std::string fmt(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.6g", v);
-  return b;
-}
+std::string fmt(double v) { return format_number(v); }
 
 double median(std::vector<double> v) {
   std::sort(v.begin(), v.end());

@@ -45,11 +45,7 @@ Measured measure(engine::Method m, const engine::Scene& scene, const engine::Ren
   return out;
 }
 
-std::string fmt(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.6g", v);
-  return b;
-}
+std::string fmt(double v) { return format_number(v); }
 
 }  // namespace
 

@@ -30,11 +30,7 @@ using clock_type = std::chrono::steady_clock;
 constexpr double kDropAbove = 8.0 * 1024 * 1024 * 1024;  // estimated bytes of a sample buffer, two copies
 constexpr int kBigScale = 4;                             // from here on: 1 run, no warm-up
 
-std::string fmt(double v, int digits = 6) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.*g", digits, v);
-  return b;
-}
+std::string fmt(double v, int digits = 6) { return format_number(v, digits); }
 
 std::string fmt_exp(double v) {
   if (!std::isfinite(v)) return "n/a";

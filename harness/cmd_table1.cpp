@@ -39,11 +39,7 @@ std::array<int, 4> screen_rect(const datasets::Box& b, int height) {
           static_cast<int>(std::ceil(b.hi.x)), height - static_cast<int>(std::floor(b.lo.y))};
 }
 
-std::string fmt(double v, int digits = 4) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.*g", digits, v);
-  return b;
-}
+std::string fmt(double v, int digits = 4) { return format_number(v, digits); }
 
 std::string pct(double v) {
   char b[32];

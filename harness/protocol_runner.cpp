@@ -14,6 +14,7 @@
 #include "datasets/volume_io.h"
 #include "harness/image_io.h"
 #include "harness/interrupt.h"
+#include "harness/run_info.h"
 #include "harness/scene_setup.h"
 
 namespace vplane::harness {
@@ -40,11 +41,7 @@ void apply(engine::Renderer& r, const ResolvedStep& s, engine::Counters& c) {
     r.edit(s.edit, c);
 }
 
-std::string fmt(double v) {
-  char b[32];
-  std::snprintf(b, sizeof b, "%.6g", v);
-  return b;
-}
+std::string fmt(double v) { return format_number(v); }
 
 long long count_outside_bound(const engine::Scene& scene, const engine::SceneState& state,
                               const std::vector<glm::vec4>& vp, const std::vector<glm::vec4>& exact, int cells) {

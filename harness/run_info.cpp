@@ -1,5 +1,6 @@
 #include "harness/run_info.h"
 
+#include <cstdio>
 #include <cstdlib>
 #include <ctime>
 #include <fstream>
@@ -37,6 +38,12 @@ RunInfo run_info() {
   std::strftime(buf, sizeof buf, "%Y-%m-%dT%H:%M:%SZ", std::gmtime(&now));
   r.date = buf;
   return r;
+}
+
+std::string format_number(double v, int digits) {
+  char b[40];
+  std::snprintf(b, sizeof b, "%.*g", digits, v);
+  return b;
 }
 
 std::string results_dir(const std::string& out_flag) {

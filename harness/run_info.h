@@ -18,6 +18,9 @@ struct RunInfo {
 
 RunInfo run_info();
 
+// Numbers as the result files print them: %.Ng ("0.0123", "1.5e-07").
+std::string format_number(double v, int digits = 6);
+
 // Where results go when --out is not given: $VPLANE_ROOT/results under
 // harness/run (the checkout's results/), ./results otherwise.
 std::string results_dir(const std::string& out_flag);
