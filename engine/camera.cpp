@@ -69,60 +69,51 @@ std::string camera_kind_name(CameraKind k) {
   return "?";
 }
 
-Camera Camera::ortho_z(const datasets::Dims& d, const glm::dvec3& sp) {
+Camera Camera::base(CameraKind kind, const datasets::Dims& d, const glm::dvec3& sp, int w, int h) {
   check_volume(d, sp);
-  check_size(static_cast<int>(std::min<std::int64_t>(d.x, 1 << 20)), static_cast<int>(std::min<std::int64_t>(d.y, 1 << 20)));
+  check_size(w, h);
   Camera c;
-  c.kind_ = CameraKind::ortho_z;
-  c.width_ = static_cast<int>(d.x);
-  c.height_ = static_cast<int>(d.y);
+  c.kind_ = kind;
+  c.width_ = w;
+  c.height_ = h;
   c.spacing_ = sp;
   c.box_ = glm::dvec3(double(d.x), double(d.y), double(d.z)) * sp;
-  c.voxel_ = sp.z;
+  c.voxel_ = std::min({sp.x, sp.y, sp.z});
+  return c;
+}
+
+Camera Camera::ortho_z(const datasets::Dims& d, const glm::dvec3& sp) {
+  Camera c = base(CameraKind::ortho_z, d, sp, static_cast<int>(std::min<std::int64_t>(d.x, 1 << 20)),
+                  static_cast<int>(std::min<std::int64_t>(d.y, 1 << 20)));
+  c.voxel_ = sp.z;  // samples land on voxel centres
   c.max_depth_ = c.box_.z;
   return c;
 }
 
 Camera Camera::ortho(const datasets::Dims& d, const glm::dvec3& sp, const glm::dvec3& direction,
                      const glm::dvec3& up, int w, int h, double zoom) {
-  check_volume(d, sp);
-  check_size(w, h);
   if (!(zoom > 0.0) || !std::isfinite(zoom)) throw std::invalid_argument("camera: zoom must be positive");
-  Camera c;
-  c.kind_ = CameraKind::ortho;
-  c.width_ = w;
-  c.height_ = h;
-  c.spacing_ = sp;
-  c.box_ = glm::dvec3(double(d.x), double(d.y), double(d.z)) * sp;
+  Camera c = base(CameraKind::ortho, d, sp, w, h);
   c.dir_ = unit_or_throw(direction, "view direction");
   frame(c.dir_, up, c.right_, c.up_);
   const double radius = 0.5 * glm::length(c.box_);
   // The image plane touches the bounding sphere in front of the volume.
   c.origin_ = 0.5 * c.box_ - c.dir_ * radius;
   c.pixel_ = 2.0 * radius / zoom / std::max(w, h);
-  c.voxel_ = std::min({sp.x, sp.y, sp.z});
   c.max_depth_ = 2.0 * radius;
   return c;
 }
 
 Camera Camera::perspective(const datasets::Dims& d, const glm::dvec3& sp, const glm::dvec3& eye,
                            const glm::dvec3& target, const glm::dvec3& up, double fovy, int w, int h) {
-  check_volume(d, sp);
-  check_size(w, h);
   if (!(fovy > 0.0 && fovy < 180.0)) throw std::invalid_argument("camera: field of view must be in (0, 180) degrees");
   if (!std::isfinite(eye.x + eye.y + eye.z) || !std::isfinite(target.x + target.y + target.z))
     throw std::invalid_argument("camera: eye and target must be finite");
-  Camera c;
-  c.kind_ = CameraKind::perspective;
-  c.width_ = w;
-  c.height_ = h;
-  c.spacing_ = sp;
-  c.box_ = glm::dvec3(double(d.x), double(d.y), double(d.z)) * sp;
+  Camera c = base(CameraKind::perspective, d, sp, w, h);
   c.origin_ = eye * sp;
   c.dir_ = unit_or_throw(target * sp - c.origin_, "target - eye");
   frame(c.dir_, up, c.right_, c.up_);
   c.pixel_ = 2.0 * std::tan(fovy * M_PI / 360.0) / h;
-  c.voxel_ = std::min({sp.x, sp.y, sp.z});
   // Farthest box corner from the eye.
   double far = 0.0;
   for (int i = 0; i < 8; ++i) {

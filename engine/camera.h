@@ -55,6 +55,9 @@ class Camera {
   std::string describe() const;
 
  private:
+  // What every camera shares: checked volume and size, the box, the voxel.
+  static Camera base(CameraKind kind, const datasets::Dims& dims, const glm::dvec3& spacing, int width, int height);
+
   CameraKind kind_ = CameraKind::ortho_z;
   int width_ = 0, height_ = 0;
   glm::dvec3 box_{0.0};  // world extent of the volume

@@ -59,6 +59,7 @@ Scene::Scene(Camera camera, std::vector<LevelSpec> specs, datasets::TransferFunc
     Level lv;
     lv.spec = s;
     lv.volume = s.volume.get();
+    lv.spacing = sp;
     lv.inv_spacing = 1.0 / sp;
     // The transfer function's unit distance is in voxels, as the step is.
     lv.opacity_ratio = options_.step * s.factor / tf_.unit_distance();
@@ -159,7 +160,7 @@ bool Scene::sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, 
   glm::vec3 col = c.colour;
   const ShadingOptions& sh = options_.shading;
   if (sh.enabled) {
-    const glm::dvec3 h = 1.0 / lv.inv_spacing;
+    const glm::dvec3& h = lv.spacing;
     const glm::dvec3 g((value(lv, p + glm::dvec3(h.x, 0, 0)) - value(lv, p - glm::dvec3(h.x, 0, 0))) / (2.0 * h.x),
                        (value(lv, p + glm::dvec3(0, h.y, 0)) - value(lv, p - glm::dvec3(0, h.y, 0))) / (2.0 * h.y),
                        (value(lv, p + glm::dvec3(0, 0, h.z)) - value(lv, p - glm::dvec3(0, 0, h.z))) / (2.0 * h.z));
@@ -189,7 +190,7 @@ bool Scene::brick_transparent(const Level& lv, const glm::dvec3& p, double& t_ex
   if (!lv.transparent[static_cast<std::size_t>((bi[2] * nb[1] + bi[1]) * nb[0] + bi[0])]) return false;
   // Where the ray leaves this brick's region of positions.
   t_exit = std::numeric_limits<double>::infinity();
-  const glm::dvec3 sp = 1.0 / lv.inv_spacing;
+  const glm::dvec3& sp = lv.spacing;
   for (int a = 0; a < 3; ++a) {
     const double da = ray.dir[a];
     if (da > 0.0 && bi[a] + 1 < nb[a]) {

@@ -165,7 +165,7 @@ class Scene {
   struct Level {
     LevelSpec spec;
     const datasets::Volume* volume;
-    glm::dvec3 inv_spacing;
+    glm::dvec3 spacing, inv_spacing;
     double opacity_ratio;  // sample step over the TF's unit distance
     std::int64_t bx = 0, by = 0, bz = 0;
     std::vector<std::uint8_t> transparent;  // per brick

@@ -314,6 +314,7 @@ class PlaneT final : public VirtualPlane::Impl {
         pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height)) {}
 
   std::size_t fill(int x, int y, std::span<const Sample> in) override {
+    Scratch& sc = scratch();  // once: a thread-local lookup
     if (in.empty()) return 0;
     // Check the whole batch before touching the pixel: a bad batch changes nothing.
     {
@@ -341,19 +342,19 @@ class PlaneT final : public VirtualPlane::Impl {
                                                       : paper_share(vacant, o);
       if (take <= 0) continue;
       const std::size_t j = p.samples.size() - 1;
-      scratch().cand.clear();
+      sc.cand.clear();
       for (int pos = p.vacant_from; pos < n; ++pos) {
         const int c = path.cell(pos);
         if (L::vacant(p, c)) {
-          scratch().cand.push_back(c);
-          if (config.path == PathKind::bayer && static_cast<int>(scratch().cand.size()) == take) break;
+          sc.cand.push_back(c);
+          if (config.path == PathKind::bayer && static_cast<int>(sc.cand.size()) == take) break;
         }
       }
-      pick(config.path, true, static_cast<int>(scratch().cand.size()), take, scratch().idx);
-      for (int i : scratch().idx) L::assign(p, scratch().cand[static_cast<std::size_t>(i)], j);
-      p.samples[j].count = static_cast<std::uint16_t>(scratch().idx.size());
-      p.filled = static_cast<std::uint16_t>(p.filled + scratch().idx.size());
-      written += scratch().idx.size();
+      pick(config.path, true, static_cast<int>(sc.cand.size()), take, sc.idx);
+      for (int i : sc.idx) L::assign(p, sc.cand[static_cast<std::size_t>(i)], j);
+      p.samples[j].count = static_cast<std::uint16_t>(sc.idx.size());
+      p.filled = static_cast<std::uint16_t>(p.filled + sc.idx.size());
+      written += sc.idx.size();
       advance_vacant_from(p);
     }
     L::finish(p, path, x, y);
@@ -705,10 +706,11 @@ class PlaneT final : public VirtualPlane::Impl {
 
   // Takes `r` cells from `pool` (path order) for sample j; the rest stay.
   std::size_t take_from(Pixel& p, std::vector<int>& pool, int r, std::size_t j) {
-    pick(config.path, true, static_cast<int>(pool.size()), r, scratch().idx);
+    Scratch& sc = scratch();  // once: a thread-local lookup
+    pick(config.path, true, static_cast<int>(pool.size()), r, sc.idx);
     std::size_t next = 0, out = 0;
     for (std::size_t i = 0; i < pool.size(); ++i) {
-      if (next < scratch().idx.size() && static_cast<std::size_t>(scratch().idx[next]) == i) {
+      if (next < sc.idx.size() && static_cast<std::size_t>(sc.idx[next]) == i) {
         L::assign(p, pool[i], j);
         ++next;
       } else {
@@ -916,6 +918,7 @@ class PlaneT final : public VirtualPlane::Impl {
   // samples behind, each taking floor(flowing * O_B) of what still flows;
   // what is left falls vacant (the ray must be continued to fill it).
   void paper_reduce(Pixel& p, std::size_t a, float o_new, EditStats& st) {
+    Scratch& sc = scratch();  // once: a thread-local lookup
     const double o_a = p.samples[a].opacity;
     p.samples[a].opacity = o_new;
     if (p.samples[a].count == 0) return;
@@ -924,8 +927,8 @@ class PlaneT final : public VirtualPlane::Impl {
       if (L::owner(p, path.cell(pos)) == static_cast<std::int64_t>(a)) cells_a.push_back(path.cell(pos));
     const int have = static_cast<int>(cells_a.size());
     const int keep = o_a > 0.0 ? paper_share(have, double(o_new) / o_a) : 0;
-    pick(config.path, false, have, have - keep, scratch().idx);
-    for (int i : scratch().idx) {
+    pick(config.path, false, have, have - keep, sc.idx);
+    for (int i : sc.idx) {
       const int c = cells_a[static_cast<std::size_t>(i)];
       L::vacate(p, c);
       pool.push_back(c);
@@ -948,6 +951,7 @@ class PlaneT final : public VirtualPlane::Impl {
   // vacant cells (design notes section 1: without them a pixel whose ray did
   // not saturate comes out wrong).
   void paper_intensify(Pixel& p, std::size_t a, float o_new, EditStats& st) {
+    Scratch& sc = scratch();  // once: a thread-local lookup
     const double q = intensify_fraction(p.samples[a].opacity, o_new);
     p.samples[a].opacity = o_new;
     // groups[0]: the vacant cells; groups[k]: sample a + k's; each in path order.
@@ -963,8 +967,8 @@ class PlaneT final : public VirtualPlane::Impl {
     for (std::size_t g = 0; g < groups.size(); ++g) {
       const std::vector<int>& cells = groups[g];
       const int m = static_cast<int>(cells.size());
-      pick(config.path, true, m, paper_share(m, q), scratch().idx);
-      for (int i : scratch().idx) {
+      pick(config.path, true, m, paper_share(m, q), sc.idx);
+      for (int i : sc.idx) {
         if (g == 0) {
           ++p.filled;
         } else {
@@ -974,13 +978,14 @@ class PlaneT final : public VirtualPlane::Impl {
         L::assign(p, cells[static_cast<std::size_t>(i)], a);
         ++p.samples[a].count;
       }
-      st.cells_written += scratch().idx.size();
+      st.cells_written += sc.idx.size();
     }
   }
 
   // The paper's refinement: bring A to the B's composite opacity, then B_i
   // takes f_i of A's cells not yet given away, one after the other.
   void paper_refine(Pixel& p, std::size_t a, std::span<const Sample> fine, EditStats& st) {
+    Scratch& sc = scratch();  // once: a thread-local lookup
     std::vector<double> ob;
     for (const Sample& s : fine) ob.push_back(static_cast<float>(sanitize_opacity(s.opacity)));
     const double o_b = composite_opacity(ob);
@@ -998,19 +1003,19 @@ class PlaneT final : public VirtualPlane::Impl {
     for (std::size_t i = 0; i < recs.size(); ++i) {
       const int m = static_cast<int>(cells_a.size());
       const int take = i + 1 == recs.size() ? m : paper_share(m, f[i]);
-      pick(config.path, true, m, take, scratch().idx);
+      pick(config.path, true, m, take, sc.idx);
       rest.clear();
       std::size_t next = 0;
       for (int k = 0; k < m; ++k) {
-        if (next < scratch().idx.size() && scratch().idx[next] == k) {
+        if (next < sc.idx.size() && sc.idx[next] == k) {
           L::assign(p, cells_a[static_cast<std::size_t>(k)], a + 1 + i);
           ++next;
         } else {
           rest.push_back(cells_a[static_cast<std::size_t>(k)]);
         }
       }
-      p.samples[a + 1 + i].count = static_cast<std::uint16_t>(scratch().idx.size());
-      st.cells_written += scratch().idx.size();
+      p.samples[a + 1 + i].count = static_cast<std::uint16_t>(sc.idx.size());
+      st.cells_written += sc.idx.size();
       cells_a.swap(rest);
     }
     for (int c : cells_a) {  // only when there are no B's: A's cells fall vacant

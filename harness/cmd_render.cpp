@@ -74,6 +74,7 @@ int cmd_render(Args& args) {
   std::optional<CompressSpec> compress;
   if (auto c = args.get("compress")) compress = parse_compress(*c, args.command());
   std::optional<TargetChoice> target;
+  const double target_rmse = args.get_double("target-rmse", 0.0, 1e-6, 1.0);
   if (args.get("target-rmse")) {
     if (*method != engine::Method::vp) throw datasets::InputError(args.command(), "--target-rmse needs --method vp");
     if (args.get("rate") || args.get("compress"))
@@ -85,7 +86,7 @@ int cmd_render(Args& args) {
 
   auto vol = std::make_shared<const datasets::Volume>(datasets::read_volume(file, {}, args.get_or("grid", "density")));
   if (args.get("target-rmse")) {
-    const double e = args.get_double("target-rmse", 0.01, 1e-6, 1.0);
+    const double e = target_rmse;
     std::string model = args.get_or("model", "");
     if (model.empty()) model = (std::filesystem::path(results_dir("")) / "error_time_model.json").string();
     target = choose_for_target(e, model, args.get_or("model-phantom", "sloth"), vol->dims(), so.step);
@@ -164,7 +165,7 @@ int cmd_render(Args& args) {
     engine::Counters ec;
     ex->render(ec);
     const ImageError err = image_error(img, ex->image());
-    const double want = args.get_double("target-rmse", 0.01, 1e-6, 1.0);
+    const double want = target_rmse;
     std::printf("target rmse %g: measured %.5f against the step-0.25 reference: %s\n", want, err.rmse,
                 err.rmse <= want ? "met" : "missed");
     stats["target_rmse"] = want;
