@@ -285,18 +285,25 @@ TransferFunction::Sample TransferFunction::lookup(float v) const {
 bool TransferFunction::transparent_everywhere(float lo, float hi) const {
   if (std::isnan(lo) || std::isnan(hi)) return false;  // unknown range: assume visible
   if (lo > hi) return true;                            // empty interval
-  for (const MaterialClass& c : classes_) {
-    if (c.lo > hi) break;  // sorted: no later class can overlap
-    if (c.hi <= lo) continue;
-    // The ramp is piecewise linear, so its maximum over [a, b] is at an end
-    // or at a ramp point in between. b may be the excluded class end: values
-    // just below it have (almost) that opacity.
-    const float a = std::max(lo, c.lo), b = std::min(hi, c.hi);
-    if (ramp_at(c, a) > 0.0f || ramp_at(c, b) > 0.0f) return false;
-    for (const glm::vec2& p : c.opacity)
-      if (p.x > a && p.x < b && p.y > 0.0f) return false;
+  for (int i = 0; i < class_count(); ++i) {
+    if (classes_[static_cast<std::size_t>(i)].lo > hi) break;  // sorted: no later class can overlap
+    if (class_visible(i, lo, hi)) return false;
   }
   return true;
+}
+
+bool TransferFunction::class_visible(int i, float lo, float hi) const {
+  if (!(lo <= hi)) return false;
+  const MaterialClass& c = classes_.at(static_cast<std::size_t>(i));
+  if (c.lo > hi || c.hi <= lo) return false;
+  // The ramp is piecewise linear, so its maximum over [a, b] is at an end
+  // or at a ramp point in between. b may be the excluded class end: values
+  // just below it have (almost) that opacity.
+  const float a = std::max(lo, c.lo), b = std::min(hi, c.hi);
+  if (ramp_at(c, a) > 0.0f || ramp_at(c, b) > 0.0f) return true;
+  for (const glm::vec2& p : c.opacity)
+    if (p.x > a && p.x < b && p.y > 0.0f) return true;
+  return false;
 }
 
 }  // namespace vplane::datasets

@@ -62,6 +62,10 @@ class TransferFunction {
   // positive anywhere in the interval (or arbitrarily close to it from
   // inside the class) makes it false.
   bool transparent_everywhere(float lo, float hi) const;
+  // True if class c has positive opacity somewhere in [lo, hi] (or
+  // arbitrarily close to it from inside the class); the same conservative
+  // test for one class. Empty or NaN-bounded intervals hold no class.
+  bool class_visible(int c, float lo, float hi) const;
 
  private:
   double unit_distance_ = 1.0;

@@ -36,6 +36,20 @@ class ExactRenderer final : public Renderer {
     state_.refinements.push_back(r);
     render(counters);
   }
+  // Each level from scratch is the exact schedule; refining listed pixels
+  // re-renders just those.
+  void refine_pixels(std::span<const std::uint32_t> pixels, int level, Counters& counters) override {
+    const std::vector<std::uint32_t> changed = lower_pixel_levels(pixels, level);
+    if (image_.empty()) return;
+    const int w = scene_.width();
+    for_pixel_list(changed, w, counters, [&](int x, int y, Counters& c) {
+      thread_local std::vector<Sample> s;
+      s.clear();
+      scene_.walk(state_, x, y, 0, 0.0, s, c);
+      ++c.pixels;
+      image_[static_cast<std::size_t>(y) * w + x] = glm::vec4(composite(s));
+    });
+  }
   std::vector<glm::vec4> image() const override { return image_; }
   Bytes bytes() const override { return {{{"image", image_.capacity() * sizeof(glm::vec4)}}, {}}; }
   std::unique_ptr<Renderer> clone() const override { return std::make_unique<ExactRenderer>(*this); }

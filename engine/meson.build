@@ -10,10 +10,11 @@ engine_sources = files(
   'vp_renderer.cpp',
   'sample_buffer.cpp',
   'sb_renderer.cpp',
+  'progressive.cpp',
 )
 engine_lib = static_library('vplane_engine', engine_sources,
   include_directories : top_inc,
-  dependencies : [glm_dep, tbb_dep, datasets_dep])
+  dependencies : [glm_dep, tbb_dep, datasets_dep, octree_dep])
 engine_dep = declare_dependency(link_with : engine_lib,
   include_directories : top_inc,
-  dependencies : [glm_dep, tbb_dep, datasets_dep])
+  dependencies : [glm_dep, tbb_dep, datasets_dep, octree_dep])

@@ -81,6 +81,29 @@ void Renderer::check(const Refinement& r) const {
   if (r.key_lo >= r.key_hi) throw std::invalid_argument("refine: the depth range is empty");
 }
 
+std::vector<std::uint32_t> Renderer::lower_pixel_levels(std::span<const std::uint32_t> pixels, int level) {
+  if (level < 0 || level >= scene_.levels()) throw std::invalid_argument("refine: no such level");
+  const std::size_t n = static_cast<std::size_t>(scene_.width()) * scene_.height();
+  for (std::uint32_t p : pixels)
+    if (p >= n) throw std::invalid_argument("refine: pixel index " + std::to_string(p) + " outside the image");
+  if (state_.pixel_levels.empty()) state_.pixel_levels.assign(n, static_cast<std::uint8_t>(state_.base));
+  std::vector<std::uint32_t> changed;
+  changed.reserve(pixels.size());
+  for (std::uint32_t p : pixels)
+    if (scene_.factor(level) < scene_.factor(state_.pixel_levels[p])) {
+      state_.pixel_levels[p] = static_cast<std::uint8_t>(level);
+      changed.push_back(p);
+    }
+  return changed;
+}
+
+Refinement Renderer::whole(int level) const {
+  Refinement r;
+  r.region = {0, 0, scene_.width(), scene_.height(), nullptr};
+  r.level = level;
+  return r;
+}
+
 void refined_segments(const Scene& scene, const SceneState& before, const Refinement& r, int x, int y,
                       std::uint32_t end, std::vector<KeySpan>& out) {
   out.clear();

@@ -18,6 +18,7 @@
 
 #include <memory>
 #include <optional>
+#include <span>
 #include <string>
 #include <string_view>
 #include <utility>
@@ -57,6 +58,26 @@ class Renderer {
   virtual void edit(const OpacityEdit& edit, Counters& counters) = 0;
   // Refinement of a region and depth range to a finer level.
   virtual void refine(const Refinement& refinement, Counters& counters) = 0;
+  // Progressive refinement, pixel by pixel: every listed pixel (index
+  // y * width + x) samples its whole ray at `level` from now on (the
+  // state's pixel-level table); pixels already at that level or finer are
+  // left alone. The same image as one full-depth Refinement per pixel.
+  // Throws std::invalid_argument for a bad level or pixel index.
+  virtual void refine_pixels(std::span<const std::uint32_t> pixels, int level, Counters& counters) = 0;
+  // What each sample of pixel (x, y) contributes to it, front to back, as
+  // the structure knows it: vp the fraction of the K x K cells the sample
+  // owns, sb its opacity times the transmittance in front of it. False
+  // when the renderer keeps no samples (exact). The progressive schedule's
+  // error estimate reads it.
+  struct Contribution {
+    std::uint32_t key;
+    float weight;
+  };
+  virtual bool contributions(int x, int y, std::vector<Contribution>& out) const {
+    (void)x, (void)y;
+    out.clear();
+    return false;
+  }
   // Premultiplied RGBA, row 0 at the top.
   virtual std::vector<glm::vec4> image() const = 0;
   virtual Bytes bytes() const = 0;
@@ -76,6 +97,12 @@ class Renderer {
   // finer than the base).
   void check(const OpacityEdit& e) const;
   void check(const Refinement& r) const;
+  // Lowers the pixel levels of `pixels` to `level` in the state; returns the
+  // pixels whose level changed (each once). Throws for a bad level or index.
+  std::vector<std::uint32_t> lower_pixel_levels(std::span<const std::uint32_t> pixels, int level);
+  // A refinement of the whole image and depth to `level` (what a pixel in
+  // refine_pixels goes through).
+  Refinement whole(int level) const;
 
   const Scene& scene_;
   SceneState state_;
@@ -98,6 +125,9 @@ std::unique_ptr<Renderer> make_renderer(Method method, const Scene& scene, const
 // only memory of its own pixel.
 template <class F>
 void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f);
+// The same for a list of pixel indices (y * width + x).
+template <class F>
+void for_pixel_list(std::span<const std::uint32_t> pixels, int width, Counters& total, F&& f);
 
 // The segments of pixel (x, y), under `before`, that refinement r replaces:
 // keys in [r.key_lo, r.key_hi) below `end` (where the ray stopped), sampled

@@ -1,6 +1,7 @@
 // Template definitions for engine/renderer.h.
 #pragma once
 
+#include <tbb/blocked_range.h>
 #include <tbb/blocked_range2d.h>
 #include <tbb/combinable.h>
 #include <tbb/parallel_for.h>
@@ -17,6 +18,19 @@ void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f) {
     Counters& c = local.local();
     for (int y = r.rows().begin(); y < r.rows().end(); ++y)
       for (int x = r.cols().begin(); x < r.cols().end(); ++x) f(x, y, c);
+  });
+  local.combine_each([&](const Counters& c) { total += c; });
+}
+
+template <class F>
+void for_pixel_list(std::span<const std::uint32_t> pixels, int width, Counters& total, F&& f) {
+  if (pixels.empty()) return;
+  tbb::combinable<Counters> local;
+  tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pixels.size(), 64), [&](const tbb::blocked_range<std::size_t>& r) {
+    Counters& c = local.local();
+    for (std::size_t i = r.begin(); i < r.end(); ++i)
+      f(static_cast<int>(pixels[i] % static_cast<std::uint32_t>(width)),
+        static_cast<int>(pixels[i] / static_cast<std::uint32_t>(width)), c);
   });
   local.combine_each([&](const Counters& c) { total += c; });
 }

@@ -64,6 +64,11 @@ class NodeList {
     }
     return n;
   }
+  template <class F>
+  void for_each(std::size_t i, F&& f) const {
+    for (const Node* p = heads_[i]; p; p = p->next)
+      if (!f(static_cast<const SampleNodeData&>(*p))) break;
+  }
   std::size_t nodes() const;
   // Bytes of the nodes as sizeof counts them, and as the heap holds them
   // (malloc's usable size plus its chunk header).
@@ -94,6 +99,11 @@ class NodeArray {
       if (!f(p)) break;
     }
     return n;
+  }
+  template <class F>
+  void for_each(std::size_t i, F&& f) const {
+    for (const Node& p : rays_[i])
+      if (!f(p)) break;
   }
   std::size_t nodes() const;
   std::size_t node_bytes() const;

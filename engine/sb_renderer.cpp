@@ -71,28 +71,31 @@ class SbRenderer final : public Renderer {
     if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
     const SceneState before = state_;
     state_.refinements.push_back(r);
-    for_pixels(r.region.x0, r.region.y0, r.region.x1, r.region.y1, counters, [&](int x, int y, Counters& c) {
-      thread_local std::vector<KeySpan> runs;
-      thread_local std::vector<Sample> fine;
-      const std::size_t i = index(x, y);
-      refined_segments(scene_, before, r, x, y, ends_[i].next, runs);
-      if (runs.empty()) return;
-      for (const KeySpan& k : runs) {
-        fine.clear();
-        scene_.walk_range(state_, x, y, k.lo, k.hi, fine, c, keep_);
-        c.nodes_visited += store_.replace(i, k.lo, k.hi, fine);
-      }
-      ExactCompositor comp;
-      bool stopped = false;
-      const double stop = scene_.stop_log_t();
-      c.nodes_visited += store_.for_each(i, [&](SampleNodeData& n) {
-        comp.add(glm::dvec3(n.r, n.g, n.b), n.opacity);
-        stopped = comp.log_transmittance() < stop;
-        return !stopped;
-      });
-      ++c.pixels;
-      finish(x, y, comp, stopped, c);
+    for_pixels(r.region.x0, r.region.y0, r.region.x1, r.region.y1, counters,
+               [&](int x, int y, Counters& c) { refine_pixel(x, y, before, r, c); });
+  }
+
+  // Ke and Chang's use of the buffer: refinement inserts the finer nodes
+  // in place of the coarse one and recomposites the list.
+  void refine_pixels(std::span<const std::uint32_t> pixels, int level, Counters& counters) override {
+    if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
+    const SceneState before = state_;
+    const std::vector<std::uint32_t> changed = lower_pixel_levels(pixels, level);
+    const Refinement r = whole(level);
+    for_pixel_list(changed, scene_.width(), counters,
+                   [&](int x, int y, Counters& c) { refine_pixel(x, y, before, r, c); });
+  }
+
+  bool contributions(int x, int y, std::vector<Contribution>& out) const override {
+    out.clear();
+    if (ends_.empty()) return true;
+    double t = 1.0;
+    store_.for_each(index(x, y), [&](const SampleNodeData& n) {
+      if (n.opacity > 0.0f) out.push_back({static_cast<std::uint32_t>(n.object_num), static_cast<float>(t * n.opacity)});
+      t *= 1.0 - double(n.opacity);
+      return true;
     });
+    return true;
   }
 
   std::vector<glm::vec4> image() const override { return image_; }
@@ -115,6 +118,30 @@ class SbRenderer final : public Renderer {
 
  private:
   std::size_t index(int x, int y) const { return static_cast<std::size_t>(y) * scene_.width() + x; }
+
+  // Refinement r of one pixel, from the state `before` it to state_.
+  void refine_pixel(int x, int y, const SceneState& before, const Refinement& r, Counters& c) {
+    thread_local std::vector<KeySpan> runs;
+    thread_local std::vector<Sample> fine;
+    const std::size_t i = index(x, y);
+    refined_segments(scene_, before, r, x, y, ends_[i].next, runs);
+    if (runs.empty()) return;
+    for (const KeySpan& k : runs) {
+      fine.clear();
+      scene_.walk_range(state_, x, y, k.lo, k.hi, fine, c, keep_);
+      c.nodes_visited += store_.replace(i, k.lo, k.hi, fine);
+    }
+    ExactCompositor comp;
+    bool stopped = false;
+    const double stop = scene_.stop_log_t();
+    c.nodes_visited += store_.for_each(i, [&](SampleNodeData& n) {
+      comp.add(glm::dvec3(n.r, n.g, n.b), n.opacity);
+      stopped = comp.log_transmittance() < stop;
+      return !stopped;
+    });
+    ++c.pixels;
+    finish(x, y, comp, stopped, c);
+  }
 
   // After a pass over the list: continue a terminated ray whose
   // transmittance is back above the threshold, then store the pixel.

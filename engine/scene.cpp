@@ -1,6 +1,7 @@
 #include "engine/scene.h"
 
 #include <algorithm>
+#include <array>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -70,44 +71,30 @@ Scene::Scene(Camera camera, std::vector<LevelSpec> specs, datasets::TransferFunc
     throw std::invalid_argument("scene: the sample step is too small: depth keys would pass 2^31 - 1");
   key_limit_ = static_cast<std::uint32_t>(max_key);
 
-  // Bricks: a brick is transparent if the transfer function is transparent
-  // over the value range of its voxels plus a one-voxel apron (trilinear
-  // interpolation near its faces reads the neighbours).
-  const int b = options_.brick;
-  if (b > 0)
-    for (Level& lv : levels_) {
-      const auto& d = lv.volume->dims();
-      lv.bx = (d.x + b - 1) / b;
-      lv.by = (d.y + b - 1) / b;
-      lv.bz = (d.z + b - 1) / b;
-      lv.transparent.assign(static_cast<std::size_t>(lv.bx * lv.by * lv.bz), 0);
-      tbb::parallel_for(tbb::blocked_range<std::int64_t>(0, lv.bz), [&](const tbb::blocked_range<std::int64_t>& r) {
-        for (std::int64_t k = r.begin(); k < r.end(); ++k)
-          for (std::int64_t j = 0; j < lv.by; ++j)
-            for (std::int64_t i = 0; i < lv.bx; ++i) {
-              float lo = std::numeric_limits<float>::infinity(), hi = -lo;
-              bool nonfinite = false;
-              for (std::int64_t z = std::max<std::int64_t>(k * b - 1, 0); z < std::min<std::int64_t>((k + 1) * b + 1, d.z); ++z)
-                for (std::int64_t y = std::max<std::int64_t>(j * b - 1, 0); y < std::min<std::int64_t>((j + 1) * b + 1, d.y); ++y)
-                  for (std::int64_t x = std::max<std::int64_t>(i * b - 1, 0); x < std::min<std::int64_t>((i + 1) * b + 1, d.x); ++x) {
-                    const float v = lv.volume->at(x, y, z);
-                    if (!std::isfinite(v)) nonfinite = true;
-                    lo = std::min(lo, v);
-                    hi = std::max(hi, v);
-                  }
-              lv.transparent[static_cast<std::size_t>((k * lv.by + j) * lv.bx + i)] =
-                  !nonfinite && tf_.transparent_everywhere(lo, hi);
-            }
-      });
-    }
+  if (levels_.size() > max_levels) throw std::invalid_argument("scene: at most 17 levels of detail");
+  // The octree of each level: a leaf is transparent if the transfer
+  // function is transparent over the values its samples can read.
+  if (options_.brick > 0)
+    for (Level& lv : levels_) lv.tree = std::make_shared<octree::Octree>(lv.spec.volume, tf_, options_.brick);
 }
 
 double Scene::transparent_bricks(int level) const {
   const Level& lv = levels_.at(static_cast<std::size_t>(level));
-  if (lv.transparent.empty()) return 0.0;
+  if (!lv.tree) return 0.0;
+  const auto& d = lv.tree->nodes(0);
   std::size_t n = 0;
-  for (auto t : lv.transparent) n += t;
-  return double(n) / double(lv.transparent.size());
+  for (std::int64_t z = 0; z < d.z; ++z)
+    for (std::int64_t y = 0; y < d.y; ++y)
+      for (std::int64_t x = 0; x < d.x; ++x) n += lv.tree->transparent({0, x, y, z});
+  return double(n) / double(d.count());
+}
+
+void Scene::set_transfer_function(datasets::TransferFunction tf) {
+  tf_ = std::move(tf);
+  for (Level& lv : levels_) {
+    lv.opacity_ratio = options_.step * lv.spec.factor / tf_.unit_distance();
+    if (lv.tree) lv.tree->set_transfer_function(tf_);
+  }
 }
 
 double Scene::edited_opacity(const SceneState& state, int x, int y, std::uint8_t class_id, std::uint32_t key,
@@ -121,7 +108,7 @@ double Scene::edited_opacity(const SceneState& state, int x, int y, std::uint8_t
 }
 
 Scene::Segment Scene::segment(const SceneState& state, int x, int y, std::uint32_t j) const {
-  int l = state.base;
+  int l = pixel_level(state, x, y);
   std::uint32_t key = align_down(j, factor(l));
   for (const Refinement& r : state.refinements)
     if (factor(r.level) < factor(l) && key >= r.key_lo && key < r.key_hi && r.region.contains(x, y, width())) {
@@ -179,32 +166,6 @@ bool Scene::sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, 
   return true;
 }
 
-bool Scene::brick_transparent(const Level& lv, const glm::dvec3& p, double& t_exit, const Ray& ray, double t) const {
-  if (lv.transparent.empty()) return false;
-  const auto& d = lv.volume->dims();
-  const std::int64_t n[3] = {d.x, d.y, d.z}, nb[3] = {lv.bx, lv.by, lv.bz};
-  const glm::dvec3 u = p * lv.inv_spacing - 0.5;
-  const std::int64_t b = options_.brick;
-  std::int64_t bi[3];
-  for (int a = 0; a < 3; ++a) bi[a] = static_cast<std::int64_t>(std::clamp(u[a], 0.0, double(n[a] - 1))) / b;
-  if (!lv.transparent[static_cast<std::size_t>((bi[2] * nb[1] + bi[1]) * nb[0] + bi[0])]) return false;
-  // Where the ray leaves this brick's region of positions.
-  t_exit = std::numeric_limits<double>::infinity();
-  const glm::dvec3& sp = lv.spacing;
-  for (int a = 0; a < 3; ++a) {
-    const double da = ray.dir[a];
-    if (da > 0.0 && bi[a] + 1 < nb[a]) {
-      const double bound = (double((bi[a] + 1) * b) + 0.5) * sp[a];
-      t_exit = std::min(t_exit, (bound - ray.origin[a]) / da);
-    } else if (da < 0.0 && bi[a] > 0) {
-      const double bound = (double(bi[a] * b) + 0.5) * sp[a];
-      t_exit = std::min(t_exit, (bound - ray.origin[a]) / da);
-    }
-  }
-  if (!(t_exit > t)) t_exit = t;  // round-off: no jump, but no harm
-  return true;
-}
-
 RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
                     bool terminate, Keep keep, std::vector<Sample>& out, Counters& counters) const {
   auto zero = [&](std::uint32_t key) {
@@ -218,6 +179,11 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   bool refined = false;
   for (const Refinement& r : state.refinements)
     if (r.region.contains(x, y, width())) refined = true;
+  using Span = octree::Octree::RayCursor::Span;
+  std::array<octree::Octree::RayCursor, max_levels> cursors;
+  std::array<Span, max_levels> spans;
+  spans.fill({-std::numeric_limits<double>::infinity(), -std::numeric_limits<double>::infinity()});
+  std::uint32_t cursor_made = 0;
   const int f_max = factor(levels() - 1);
   const double first = std::floor(ray.t0 / step_world_);
   std::uint32_t j = std::max(from, align_down(static_cast<std::uint32_t>(std::max(first, 0.0)), f_max));
@@ -241,25 +207,38 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     }
     const Level& lv = levels_[static_cast<std::size_t>(seg.level)];
     const glm::dvec3 p = ray.origin + ray.dir * t;
-    double t_exit = 0.0;
-    if (brick_transparent(lv, p, t_exit, ray, t)) {
-      std::uint32_t next = j + static_cast<std::uint32_t>(f);
-      // A pixel without refinements samples one level all along: jump to
-      // the first sample past the brick. Otherwise step one sample at a time
-      // (a refinement boundary may lie inside the brick).
-      if (!refined && std::isfinite(t_exit)) {
-        const double k = std::ceil((t_exit * (1.0 - 1e-12)) / (step_world_ * f) - 0.5);
-        if (k * f < double(hi)) next = std::max(next, static_cast<std::uint32_t>(std::max(k, 0.0)) * static_cast<std::uint32_t>(f));
-        else next = hi;
-      } else if (!refined) {
-        next = hi;
+    if (lv.tree) {
+      // Empty-space skipping: one cursor per level, asked again only when
+      // the walk passes the end of the span it last returned.
+      const auto l = static_cast<std::size_t>(seg.level);
+      Span& sp = spans[l];
+      if (t >= sp.b) {
+        if (!(cursor_made >> l & 1)) {
+          cursors[l] = octree::Octree::RayCursor(*lv.tree, ray.origin, ray.dir);
+          cursor_made |= 1u << l;
+        }
+        sp = cursors[l].next(t);
       }
-      counters.skipped += (next - j) / static_cast<std::uint32_t>(f);
-      if (keep == Keep::all)
-        for (std::uint32_t k = j; k < next; k += static_cast<std::uint32_t>(f))
-          if ((double(k) + 0.5 * f) * step_world_ < ray.t1) zero(k);
-      j = next;
-      continue;
+      if (t < sp.a) {
+        const double t_exit = sp.a;
+        std::uint32_t next = j + static_cast<std::uint32_t>(f);
+        // A pixel without refinements samples one level all along: jump to
+        // the first sample at or past the span's start. Otherwise step one
+        // sample at a time (a refinement boundary may lie in between).
+        if (!refined && std::isfinite(t_exit)) {
+          const double k = std::ceil((t_exit * (1.0 - 1e-12)) / (step_world_ * f) - 0.5);
+          if (k * f < double(hi)) next = std::max(next, static_cast<std::uint32_t>(std::max(k, 0.0)) * static_cast<std::uint32_t>(f));
+          else next = hi;
+        } else if (!refined) {
+          next = hi;
+        }
+        counters.skipped += (next - j) / static_cast<std::uint32_t>(f);
+        if (keep == Keep::all)
+          for (std::uint32_t k = j; k < next; k += static_cast<std::uint32_t>(f))
+            if ((double(k) + 0.5 * f) * step_world_ < ray.t1) zero(k);
+        j = next;
+        continue;
+      }
     }
     ++counters.samples;
     Sample s;

@@ -27,6 +27,7 @@
 #include "datasets/volume.h"
 #include "engine/camera.h"
 #include "engine/sample.h"
+#include "octree/octree.h"
 
 namespace vplane::engine {
 
@@ -41,7 +42,7 @@ struct SceneOptions {
   // explicit and reported, 0 disables early termination.
   double termination = 1e-4;
   double step = 1.0;  // finest sample step, in voxels (Camera::voxel())
-  int brick = 8;      // empty-space bricks, in voxels of each level; 0 = no skipping
+  int brick = 8;      // octree leaves for empty-space skipping, in voxels of each level; 0 = no skipping
 };
 
 // One level of detail: a volume covering the same box as the others, and
@@ -106,6 +107,11 @@ inline constexpr std::uint8_t no_class = 255;
 
 struct SceneState {
   int base = 0;  // the level the initial image samples
+  // Per pixel (row-major), the level its whole ray samples, replacing
+  // `base`; empty = `base` everywhere. What a progressive schedule refines
+  // pixel by pixel (the same as one full-depth refinement per pixel, kept
+  // as a table so that a lookup stays O(1)).
+  std::vector<std::uint8_t> pixel_levels;
   std::vector<OpacityEdit> edits;
   std::vector<Refinement> refinements;
 };
@@ -132,8 +138,27 @@ class Scene {
   int levels() const { return static_cast<int>(levels_.size()); }
   int factor(int level) const { return levels_.at(static_cast<std::size_t>(level)).spec.factor; }
   const LevelSpec& level(int l) const { return levels_.at(static_cast<std::size_t>(l)).spec; }
-  // Fraction of each level's bricks that are transparent under the TF.
+  // Fraction of each level's octree leaves that are transparent under the TF.
   double transparent_bricks(int level) const;
+  // The octree over a level (null when skipping is off).
+  const octree::Octree* tree(int level) const { return levels_.at(static_cast<std::size_t>(level)).tree.get(); }
+  // A new transfer function: the octrees are reclassified (not rebuilt),
+  // and the next render of any renderer uses it everywhere. Renderers keep
+  // what they stored until they render again.
+  void set_transfer_function(datasets::TransferFunction tf);
+  // Whether pixel (x, y)'s ray meets the volume's box.
+  bool covers(int x, int y) const { return camera_.ray(x, y).hits(); }
+  // World position of the sample with depth key `key` at `level` on pixel
+  // (x, y)'s ray (the centre of its segment).
+  glm::dvec3 sample_point(int x, int y, std::uint32_t key, int level) const {
+    const Ray r = camera_.ray(x, y);
+    return r.origin + r.dir * ((double(key) + 0.5 * factor(level)) * step_world_);
+  }
+  // The level pixel (x, y) starts from in `state`.
+  int pixel_level(const SceneState& state, int x, int y) const {
+    return state.pixel_levels.empty() ? state.base
+                                      : state.pixel_levels[static_cast<std::size_t>(y) * width() + x];
+  }
   // log(termination), -inf when disabled.
   double stop_log_t() const { return stop_; }
 
@@ -167,10 +192,9 @@ class Scene {
     const datasets::Volume* volume;
     glm::dvec3 spacing, inv_spacing;
     double opacity_ratio;  // sample step over the TF's unit distance
-    std::int64_t bx = 0, by = 0, bz = 0;
-    std::vector<std::uint8_t> transparent;  // per brick
+    std::shared_ptr<octree::Octree> tree;  // empty-space skipping
   };
-  struct PixelRefinements;
+  static constexpr std::size_t max_levels = 17;
 
   // Walks segments of keys [from, hi) front to back; `terminate` enables the
   // early stop. The shared body of walk and walk_range.
@@ -178,7 +202,6 @@ class Scene {
                bool terminate, Keep keep, std::vector<Sample>& out, Counters& counters) const;
   bool sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s) const;
   float value(const Level& lv, const glm::dvec3& p) const;
-  bool brick_transparent(const Level& lv, const glm::dvec3& p, double& t_exit, const Ray& ray, double t) const;
 
   Camera camera_;
   std::vector<Level> levels_;

@@ -63,42 +63,25 @@ class VpRenderer final : public Renderer {
     if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
     const SceneState before = state_;
     state_.refinements.push_back(r);
-    for_pixels(r.region.x0, r.region.y0, r.region.x1, r.region.y1, counters, [&](int x, int y, Counters& c) {
-      thread_local std::vector<KeySpan> runs;
-      thread_local std::vector<Sample> fine, added;
-      thread_local std::vector<Replacement> reps;
-      refined_segments(scene_, before, r, x, y, ends_[index(x, y)].next, runs);
-      if (runs.empty()) return;
-      fine.clear();
-      for (const KeySpan& k : runs) scene_.walk_range(state_, x, y, k.lo, k.hi, fine, c);
-      // Each old segment's coarse sample (if it had one) is replaced by the
-      // fine samples of its span; fine samples of a segment whose coarse
-      // sample was transparent are inserted.
-      reps.clear();
-      added.clear();
-      const auto recs = plane_->samples(x, y);
-      std::size_t f = 0;
-      for (const KeySpan& k : runs)
-        for (std::uint32_t s = k.lo; s < k.hi;) {
-          const Scene::Segment seg = scene_.segment(before, x, y, s);
-          const std::uint32_t end = s + static_cast<std::uint32_t>(scene_.factor(seg.level));
-          const std::size_t f0 = f;
-          while (f < fine.size() && fine[f].id < end) ++f;
-          const auto it = std::lower_bound(recs.begin(), recs.end(), s,
-                                           [](const SampleRecord& a, std::uint32_t v) { return a.id < v; });
-          if (it != recs.end() && it->id == s)
-            reps.push_back({s, std::span<const Sample>(fine.data() + f0, f - f0)});
-          else
-            added.insert(added.end(), fine.begin() + static_cast<std::ptrdiff_t>(f0),
-                         fine.begin() + static_cast<std::ptrdiff_t>(f));
-          s = end;
-        }
-      if (reps.empty() && added.empty()) return;
-      if (!reps.empty()) c.cells_written += plane_->refine(x, y, reps).cells_written;
-      if (!added.empty()) c.cells_written += plane_->insert(x, y, added).cells_written;
-      ++c.pixels;
-      continue_ray(x, y, c);
-    });
+    for_pixels(r.region.x0, r.region.y0, r.region.x1, r.region.y1, counters,
+               [&](int x, int y, Counters& c) { refine_pixel(x, y, before, r, c); });
+  }
+
+  void refine_pixels(std::span<const std::uint32_t> pixels, int level, Counters& counters) override {
+    if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
+    const SceneState before = state_;
+    const std::vector<std::uint32_t> changed = lower_pixel_levels(pixels, level);
+    const Refinement r = whole(level);
+    for_pixel_list(changed, config_.width, counters,
+                   [&](int x, int y, Counters& c) { refine_pixel(x, y, before, r, c); });
+  }
+
+  bool contributions(int x, int y, std::vector<Contribution>& out) const override {
+    out.clear();
+    if (!plane_) return true;
+    const double n = plane_->cells_per_pixel();
+    for (const SampleRecord& r : plane_->samples(x, y)) out.push_back({r.id, static_cast<float>(r.count / n)});
+    return true;
   }
 
   std::vector<glm::vec4> image() const override { return plane_ ? plane_->image() : std::vector<glm::vec4>{}; }
@@ -124,6 +107,44 @@ class VpRenderer final : public Renderer {
 
  private:
   std::size_t index(int x, int y) const { return static_cast<std::size_t>(y) * config_.width + x; }
+
+  // Refinement r of one pixel, from the state `before` it to state_.
+  void refine_pixel(int x, int y, const SceneState& before, const Refinement& r, Counters& c) {
+    thread_local std::vector<KeySpan> runs;
+    thread_local std::vector<Sample> fine, added;
+    thread_local std::vector<Replacement> reps;
+    refined_segments(scene_, before, r, x, y, ends_[index(x, y)].next, runs);
+    if (runs.empty()) return;
+    fine.clear();
+    for (const KeySpan& k : runs) scene_.walk_range(state_, x, y, k.lo, k.hi, fine, c);
+    // Each old segment's coarse sample (if it had one) is replaced by the
+    // fine samples of its span; fine samples of a segment whose coarse
+    // sample was transparent are inserted.
+    reps.clear();
+    added.clear();
+    const auto recs = plane_->samples(x, y);
+    std::size_t f = 0;
+    for (const KeySpan& k : runs)
+      for (std::uint32_t s = k.lo; s < k.hi;) {
+        const Scene::Segment seg = scene_.segment(before, x, y, s);
+        const std::uint32_t end = s + static_cast<std::uint32_t>(scene_.factor(seg.level));
+        const std::size_t f0 = f;
+        while (f < fine.size() && fine[f].id < end) ++f;
+        const auto it = std::lower_bound(recs.begin(), recs.end(), s,
+                                         [](const SampleRecord& a, std::uint32_t v) { return a.id < v; });
+        if (it != recs.end() && it->id == s)
+          reps.push_back({s, std::span<const Sample>(fine.data() + f0, f - f0)});
+        else
+          added.insert(added.end(), fine.begin() + static_cast<std::ptrdiff_t>(f0),
+                       fine.begin() + static_cast<std::ptrdiff_t>(f));
+        s = end;
+      }
+    if (reps.empty() && added.empty()) return;
+    if (!reps.empty()) c.cells_written += plane_->refine(x, y, reps).cells_written;
+    if (!added.empty()) c.cells_written += plane_->insert(x, y, added).cells_written;
+    ++c.pixels;
+    continue_ray(x, y, c);
+  }
 
   // A ray that stopped by early termination is continued if its pixel's
   // transmittance is back above the threshold.

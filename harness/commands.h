@@ -16,5 +16,6 @@ int cmd_table1(Args& args);
 int cmd_memory(Args& args);
 int cmd_error_time(Args& args);
 int cmd_scaling(Args& args);
+int cmd_progressive(Args& args);
 
 }  // namespace vplane::harness

@@ -34,6 +34,8 @@ const Entry entries[] = {
      vplane::harness::cmd_error_time},
     {"scaling", "time and memory of each Table I step against the volume's size and K",
      vplane::harness::cmd_scaling},
+    {"progressive", "a coarse image at once, refined pass by pass to level 0, with an anytime log",
+     vplane::harness::cmd_progressive},
     {"stability", "numerical stability report of the virtual plane's tools",
      vplane::harness::cmd_stability},
 };

@@ -23,6 +23,7 @@ harness_sources = files(
   'cmd_memory.cpp',
   'cmd_error_time.cpp',
   'cmd_scaling.cpp',
+  'cmd_progressive.cpp',
   'fit.cpp',
   'target.cpp',
   'run_info.cpp',

@@ -9,6 +9,8 @@ test_modules = {
   'virtual_plane' : {'sources' : files('test_virtual_plane.cpp'), 'deps' : [engine_dep]},
   'scene' : {'sources' : files('test_scene.cpp'), 'deps' : [engine_dep]},
   'renderers' : {'sources' : files('test_renderers.cpp'), 'deps' : [engine_dep]},
+  'progressive' : {'sources' : files('test_progressive.cpp'), 'deps' : [engine_dep]},
+  'octree' : {'sources' : files('test_octree.cpp'), 'deps' : [octree_dep]},
 }
 # Every test knows the source tree (shipped data files), and sanitizer
 # builds (-Db_sanitize=address,undefined) fail on any report but the

@@ -1,0 +1,76 @@
+// The progressive renderer: a coarse image at once from a level of the
+// pyramid (samples 2^L steps apart, opacity corrected), then passes that
+// take every pixel one level finer until level 0, a time budget or an error
+// target. In a pass each pixel's coarse samples A are replaced by the finer
+// level's samples B_1..B_m along A's segment through the renderer's own
+// refinement: the virtual plane's newstp operator for vp (with the
+// intensification or reduction it implies), node insertion for the sample
+// buffer (what Ke and Chang built it for), and for exact a re-render of the
+// whole level from scratch.
+//
+// Order within a pass: the pixels of the region of interest first, then by
+// an error estimate, largest first: the sum over the pixel's samples of the
+// value range of the octree leaf the sample lies in times the share of the
+// pixel the sample holds (for vp the cells it owns over K^2). A pass runs in
+// batches; after each the anytime log gets a point and the stop conditions
+// are checked.
+#pragma once
+
+#include <cstdint>
+#include <functional>
+#include <limits>
+#include <optional>
+#include <string>
+#include <vector>
+
+#include "engine/renderer.h"
+
+namespace vplane::engine {
+
+struct ProgressiveOptions {
+  double budget_s = std::numeric_limits<double>::infinity();  // work time, s
+  double target_rmse = 0.0;  // stop at or below this measured error (0 = off)
+  std::optional<Region> roi;  // refined first in every pass
+  int batches = 16;           // batches per pass outside the region of interest (vp, sb)
+};
+
+struct AnytimePoint {
+  double elapsed_s = 0.0;     // work time since the start (hooks excluded)
+  std::uint64_t samples = 0;  // volume samples taken so far
+  double rmse = std::numeric_limits<double>::quiet_NaN();  // from the error hook, NaN without one
+  int level = 0;              // the level the pass is taking pixels to
+  std::size_t refined = 0;    // pixels at that level so far
+  bool pass_end = false;      // the last point of a pass
+};
+
+struct ProgressiveHooks {
+  // Error of the renderer's current image (not timed); empty = none.
+  std::function<double(const Renderer&)> error;
+  // After each finished pass, the renderer at `level` (not timed).
+  std::function<void(const Renderer&, int level)> pass_done;
+  // Polled between batches: true stops the run (an interruption).
+  std::function<bool()> stop;
+};
+
+struct ProgressiveResult {
+  std::vector<AnytimePoint> log;
+  int level = 0;           // finest level every covered pixel reached
+  std::string stopped_by;  // "level 0", "budget", "target", "interrupted"
+  Counters counters;
+  double estimate_s = 0.0;  // of elapsed, the time spent ordering pixels
+};
+
+// Runs the schedule on a renderer made for the scene with state.base = the
+// first level, nothing rendered yet (a base of 0 renders once). Throws
+// std::invalid_argument for bad options.
+ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& options,
+                                  const ProgressiveHooks& hooks = {});
+
+// The pixel order of one pass for a renderer whose pixels are at `from`:
+// region-of-interest pixels first, then by estimate, largest first (ties by
+// index); only pixels whose ray meets the volume. `roi_count` gets the
+// number of region pixels at the front.
+std::vector<std::uint32_t> pass_order(const Renderer& renderer, int from, const std::optional<Region>& roi,
+                                      std::size_t& roi_count);
+
+}  // namespace vplane::engine

@@ -1,0 +1,323 @@
+// vplane progressive: a coarse image at once from the level-of-detail
+// pyramid, then passes that refine it pixel by pixel towards level 0
+// (engine/progressive.h), for one or more methods side by side, with an
+// anytime log of work time, samples and error against the exact level-0
+// image.
+#include <algorithm>
+#include <chrono>
+#include <cmath>
+#include <cstdio>
+#include <filesystem>
+#include <map>
+#include <sstream>
+
+#include "datasets/atomic_file.h"
+#include "datasets/error.h"
+#include "datasets/phantom.h"
+#include "datasets/transfer_function.h"
+#include "datasets/volume_io.h"
+#include "engine/progressive.h"
+#include "harness/commands.h"
+#include "harness/image_io.h"
+#include "harness/interrupt.h"
+#include "harness/options.h"
+#include "harness/run_info.h"
+#include "harness/scene_setup.h"
+#include "octree/pyramid.h"
+
+namespace vplane::harness {
+
+namespace {
+
+namespace fs = std::filesystem;
+
+std::vector<engine::Method> parse_methods(const std::string& text, const std::string& where) {
+  std::vector<engine::Method> out;
+  std::stringstream ss(text);
+  std::string item;
+  while (std::getline(ss, item, ',')) {
+    const auto m = engine::method_from_name(item);
+    if (!m) throw datasets::InputError(where, "--method takes vp, sb, sb-array or exact (comma-separated), got '" + item + "'");
+    if (std::find(out.begin(), out.end(), *m) != out.end())
+      throw datasets::InputError(where, "--method lists '" + item + "' twice");
+    out.push_back(*m);
+  }
+  if (out.empty()) throw datasets::InputError(where, "--method is empty");
+  return out;
+}
+
+engine::Region parse_roi(const std::string& text, int w, int h, const std::string& where) {
+  int v[4];
+  char tail = 0;
+  if (std::sscanf(text.c_str(), "%d,%d,%d,%d%c", &v[0], &v[1], &v[2], &v[3], &tail) != 4)
+    throw datasets::InputError(where, "--roi expects x0,y0,x1,y1 (pixels, x1 and y1 excluded), got '" + text + "'");
+  if (v[0] < 0 || v[1] < 0 || v[2] > w || v[3] > h || v[0] >= v[2] || v[1] >= v[3])
+    throw datasets::InputError(where, "--roi " + text + " is not a non-empty rectangle inside the " +
+                                          std::to_string(w) + "x" + std::to_string(h) + " image");
+  return {v[0], v[1], v[2], v[3], nullptr};
+}
+
+double median(std::vector<double> v) {
+  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
+  std::sort(v.begin(), v.end());
+  const std::size_t n = v.size();
+  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
+}
+
+struct Run {
+  engine::Method method;
+  int run;
+  engine::ProgressiveResult result;
+  engine::Bytes bytes;
+};
+
+// First elapsed time at which the log is at or below `e`; NaN if never.
+double time_to(const engine::ProgressiveResult& r, double e) {
+  for (const auto& p : r.log)
+    if (p.rmse <= e) return p.elapsed_s;
+  return std::numeric_limits<double>::quiet_NaN();
+}
+
+std::string fmt(double v, int digits = 4) { return std::isfinite(v) ? format_number(v, digits) : std::string("never"); }
+
+}  // namespace
+
+int cmd_progressive(Args& args) {
+  std::vector<std::string> valued{"volume", "tf",      "grid",    "phantom", "scale",      "method", "out",
+                                  "levels", "budget-s", "target-rmse", "roi", "batches", "repeat", "sb-samples"};
+  for (const auto& o : scene_option_names()) valued.push_back(o);
+  for (const auto& o : plane_option_names()) valued.push_back(o);
+  args.accept(valued, {"no-shading", "no-images"});
+  if (args.help()) {
+    std::printf(
+        "usage: vplane progressive [--volume] FILE | --phantom KIND [--scale S]  --out DIR\n"
+        "                          [--method vp|sb|sb-array|exact[,...]] [--tf TF.json] [--grid NAME]\n"
+        "                          [--levels L] [--budget-s T] [--target-rmse E] [--roi x0,y0,x1,y1]\n"
+        "                          [--batches N] [--repeat R] [--no-images] [camera, sampling and plane options\n"
+        "                          as for vplane render]\n\n"
+        "A coarse image from level L of the pyramid (default 3: samples 2^L steps apart, opacity\n"
+        "corrected), then passes that take every pixel one level finer until level 0, the time budget\n"
+        "T (work time, s) or the error target E (rmse against the exact level-0 image). vp refines\n"
+        "through the virtual plane's refinement operator, sb and sb-array by inserting nodes, exact\n"
+        "re-renders each level from scratch. In a pass the pixels of the region of interest go first,\n"
+        "then the others by an error estimate (octree value range times the share of the pixel each\n"
+        "sample holds), in N batches (default 16). Several methods run interleaved, R times each\n"
+        "(default 1). Writes DIR/anytime.csv (method, run, elapsed_s, samples, rmse, ...),\n"
+        "DIR/anytime.md (median time to each error level, bytes by structure), DIR/reference.png and\n"
+        "each pass's image of the first run, DIR/<method>_L<level>.png, unless --no-images.\n");
+    return 0;
+  }
+  // The volume: a file or a phantom.
+  std::string file;
+  if (auto v = args.get("volume")) file = *v;
+  if (args.positional().size() == 1 && file.empty()) file = args.positional()[0];
+  const bool phantom = args.get("phantom").has_value();
+  if ((file.empty() && !phantom) || (!file.empty() && phantom) || args.positional().size() > (file.empty() || args.get("volume") ? 0u : 1u))
+    throw datasets::InputError(args.command(), "expects one volume: a file (--volume FILE) or --phantom KIND");
+  if (args.get("scale") && !phantom) throw datasets::InputError(args.command(), "--scale goes with --phantom");
+  const std::string out = args.require("out");
+  const std::vector<engine::Method> methods = parse_methods(args.get_or("method", "vp"), args.command());
+  const int top = static_cast<int>(args.get_int("levels", 3, 0, 8));
+  const double budget = args.get_double("budget-s", std::numeric_limits<double>::infinity(), 1e-6, 1e9);
+  const double target = args.get_double("target-rmse", 0.0, 1e-9, 1.0);
+  const int batches = static_cast<int>(args.get_int("batches", 16, 1, 4096));
+  const int repeat = static_cast<int>(args.get_int("repeat", 1, 1, 100));
+  const int scale = static_cast<int>(args.get_int("scale", 1, 1, 8));
+  engine::PlaneConfig pc = plane_config_from(args);
+  const CameraSpec cam = camera_from(args);
+  engine::SceneOptions so = scene_options_from(args);
+  const engine::Keep keep = parse_keep(args.get_or("sb-samples", "all"), args.command() + " --sb-samples");
+  const bool images = !args.flag("no-images");
+  // The output directory: created if absent (its parent must exist).
+  {
+    const fs::path d(out);
+    std::error_code ec;
+    if (fs::exists(d, ec) && !fs::is_directory(d, ec))
+      throw datasets::InputError(out, "--out must be a directory, and this is a file");
+    if (!fs::exists(d, ec)) {
+      const fs::path parent = d.has_parent_path() ? d.parent_path() : fs::path(".");
+      if (!fs::is_directory(parent, ec))
+        throw datasets::InputError(out, "cannot create the output directory: " + parent.string() + " does not exist");
+      fs::create_directory(d, ec);
+      if (ec) throw datasets::InputError(out, "cannot create the output directory: " + ec.message());
+    }
+  }
+
+  std::shared_ptr<const datasets::Volume> vol;
+  std::string where = file;
+  if (phantom) {
+    const auto kind = datasets::phantom_kind_from_name(*args.get("phantom"));
+    if (!kind) throw datasets::InputError(args.command(), "--phantom: unknown kind '" + *args.get("phantom") + "'");
+    datasets::PhantomOptions po;
+    po.kind = *kind;
+    po.scale = scale;
+    po.labels = false;
+    std::fprintf(stderr, "progressive: making the %s phantom at scale %d\n", args.get("phantom")->c_str(), scale);
+    vol = std::make_shared<const datasets::Volume>(datasets::make_phantom(po).volume);
+    where = "phantom " + *args.get("phantom");
+  } else {
+    vol = std::make_shared<const datasets::Volume>(datasets::read_volume(file, {}, args.get_or("grid", "density")));
+  }
+  datasets::TransferFunction tf =
+      args.get("tf") ? datasets::TransferFunction::load(*args.get("tf")) : datasets::TransferFunction::sloth_default();
+
+  // Levels 0..top of the pyramid, each with its octree (the scene builds
+  // them); only the levels the schedule reads.
+  const octree::Pyramid pyramid(vol, top);
+  const engine::Camera camera = make_camera(cam, *vol, where);
+  std::vector<engine::LevelSpec> levels;
+  for (int l = 0; l <= top; ++l) levels.push_back({pyramid.level(l), 1 << l, std::string("L").append(std::to_string(l))});
+  const auto tb = std::chrono::steady_clock::now();
+  engine::Scene scene(camera, std::move(levels), std::move(tf), so);
+  const double tree_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - tb).count();
+  std::size_t tree_bytes = 0;
+  for (int l = 0; l <= top; ++l)
+    if (scene.tree(l)) tree_bytes += scene.tree(l)->bytes();
+  for (engine::Method m : methods) check_memory(scene, m, pc, keep, where);
+  const int w = scene.width(), h = scene.height();
+  std::optional<engine::Region> roi;
+  if (auto r = args.get("roi")) roi = parse_roi(*r, w, h, args.command());
+
+  // The truth: exact at level 0 (not timed).
+  engine::SceneState s0;
+  auto ref = engine::make_renderer(engine::Method::exact, scene, s0);
+  engine::Counters rc;
+  ref->render(rc);
+  const std::vector<glm::vec4> truth = ref->image();
+  if (images) write_image((fs::path(out) / "reference.png").string(), w, h, truth);
+
+  engine::RendererOptions ro;
+  ro.plane = pc;
+  ro.sb_samples = keep;
+  engine::ProgressiveOptions popt;
+  popt.budget_s = budget;
+  popt.target_rmse = target;
+  popt.roi = roi;
+  popt.batches = batches;
+  install_interrupt_handlers();
+  std::vector<Run> runs;
+  bool stopped = false;
+  for (int k = 0; k < repeat && !stopped; ++k)
+    for (engine::Method m : methods) {
+      if (interrupted()) {
+        stopped = true;
+        break;
+      }
+      engine::SceneState st;
+      st.base = top;
+      auto r = engine::make_renderer(m, scene, st, ro);
+      engine::ProgressiveHooks hooks;
+      hooks.error = [&](const engine::Renderer& rr) { return image_error(rr.image(), truth).rmse; };
+      hooks.stop = [] { return interrupted(); };
+      if (images && k == 0)
+        hooks.pass_done = [&](const engine::Renderer& rr, int level) {
+          std::string name(engine::method_name(m));
+          name.append("_L").append(std::to_string(level)).append(".png");
+          write_image((fs::path(out) / name).string(), w, h, rr.image());
+        };
+      engine::ProgressiveResult res = engine::run_progressive(*r, popt, hooks);
+      std::fprintf(stderr, "progressive: run %d/%d %s: level %d in %.3f s (%s; ordering %.3f s), rmse %.5f, %zu points\n", k + 1, repeat,
+                   std::string(engine::method_name(m)).c_str(), res.level, res.log.back().elapsed_s, res.estimate_s,
+                   res.stopped_by.c_str(), res.log.back().rmse, res.log.size());
+      runs.push_back({m, k, std::move(res), r->bytes()});
+      if (runs.back().result.stopped_by == "interrupted") stopped = true;
+      if (stopped) break;
+    }
+
+  // anytime.csv: every point of every run.
+  const RunInfo info = run_info();
+  std::ostringstream csv;
+  csv << info.csv_comment();
+  csv << "# " << where << ", " << datasets::to_string(vol->dims()) << ", " << camera.describe() << ", levels 0.." << top
+      << ", step " << so.step << ", termination " << so.termination << ", K " << pc.rate << "\n";
+  if (stopped) csv << "# interrupted by " << interrupt_name() << "; runs not listed were not run\n";
+  csv << "method,run,point,elapsed_s,samples,rmse,level,refined_pixels,pass_end\n";
+  for (const Run& r : runs)
+    for (std::size_t i = 0; i < r.result.log.size(); ++i) {
+      const auto& p = r.result.log[i];
+      csv << engine::method_name(r.method) << "," << r.run << "," << i << "," << format_number(p.elapsed_s, 6) << ","
+          << p.samples << "," << format_number(p.rmse, 6) << "," << p.level << "," << p.refined << ","
+          << (p.pass_end ? 1 : 0) << "\n";
+    }
+  datasets::write_file_atomically((fs::path(out) / "anytime.csv").string(), [&](std::ostream& o) { o << csv.str(); });
+
+  // anytime.md: median time to each error level, per method, and ratios.
+  double coarse = 0.0;
+  for (const Run& r : runs) coarse = std::max(coarse, r.result.log.front().rmse);
+  std::vector<double> levels_e;
+  for (double f : {0.5, 0.25, 0.125, 0.0625, 0.03125}) levels_e.push_back(coarse * f);
+  std::map<engine::Method, std::vector<const Run*>> by;
+  for (const Run& r : runs) by[r.method].push_back(&r);
+  std::ostringstream md;
+  md << "# Progressive rendering: " << where << "\n\n" << info.markdown_line() << "\n\n";
+  md << "Volume " << datasets::to_string(vol->dims()) << ", camera " << camera.describe() << ", first image from level "
+     << top << " (samples " << (1 << top) << " steps apart), step " << so.step << ", termination " << so.termination
+     << ", vp K = " << pc.rate << ", " << batches << " batches a pass" << (roi ? ", with a region of interest" : "")
+     << "; " << repeat << " run(s) per method, interleaved; times are medians of work time (error measurement and "
+     << "image writing excluded). Error: rmse over RGBA against the exact level-0 image.\n\n";
+  md << "| method | first image (s) | its rmse | ";
+  for (double e : levels_e) md << "rmse <= " << format_number(e, 3) << " | ";
+  md << "level 0 (s) | final rmse | stopped by |\n|---|---|---|";
+  for (std::size_t i = 0; i < levels_e.size(); ++i) md << "---|";
+  md << "---|---|---|\n";
+  for (engine::Method m : methods) {
+    if (!by.count(m)) continue;
+    const auto& rs = by[m];
+    std::vector<double> first, first_e, full, fin;
+    for (const Run* r : rs) {
+      first.push_back(r->result.log.front().elapsed_s);
+      first_e.push_back(r->result.log.front().rmse);
+      fin.push_back(r->result.log.back().rmse);
+      if (r->result.stopped_by == "level 0" || r->result.level == 0) full.push_back(r->result.log.back().elapsed_s);
+    }
+    md << "| " << engine::method_name(m) << " | " << fmt(median(first)) << " | " << fmt(median(first_e)) << " | ";
+    for (double e : levels_e) {
+      std::vector<double> t;
+      for (const Run* r : rs) t.push_back(time_to(r->result, e));
+      const bool all = std::all_of(t.begin(), t.end(), [](double x) { return std::isfinite(x); });
+      md << (all ? fmt(median(t)) : std::string("never")) << " | ";
+    }
+    md << (full.size() == rs.size() ? fmt(median(full)) : std::string("not reached")) << " | " << fmt(median(fin))
+       << " | " << rs.front()->result.stopped_by << " |\n";
+  }
+  if (by.count(engine::Method::vp) && by.size() > 1) {
+    md << "\nRatios of median time to each error level, other method over vp (above 1: vp is sooner):\n\n| method | ";
+    for (double e : levels_e) md << "rmse <= " << format_number(e, 3) << " | ";
+    md << "level 0 |\n|---|";
+    for (std::size_t i = 0; i <= levels_e.size(); ++i) md << "---|";
+    md << "\n";
+    auto med_time = [&](engine::Method m, double e) {
+      std::vector<double> t;
+      for (const Run* r : by[m]) t.push_back(e < 0 ? (r->result.level == 0 ? r->result.log.back().elapsed_s
+                                                                            : std::numeric_limits<double>::quiet_NaN())
+                                                   : time_to(r->result, e));
+      return std::all_of(t.begin(), t.end(), [](double x) { return std::isfinite(x); }) ? median(t)
+                                                                                         : std::numeric_limits<double>::quiet_NaN();
+    };
+    for (engine::Method m : methods) {
+      if (m == engine::Method::vp || !by.count(m)) continue;
+      md << "| " << engine::method_name(m) << " | ";
+      for (double e : levels_e) md << fmt(med_time(m, e) / med_time(engine::Method::vp, e), 3) << " | ";
+      md << fmt(med_time(m, -1) / med_time(engine::Method::vp, -1), 3) << " |\n";
+    }
+  }
+  md << "\n## Bytes held, by structure\n\n| structure | bytes |\n|---|---|\n";
+  md << "| pyramid levels 1.." << top << " | " << pyramid.bytes() << " |\n";
+  md << "| octrees of levels 0.." << top << " (built in " << fmt(tree_s, 3) << " s) | " << tree_bytes << " |\n";
+  std::size_t covered = 0;
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x) covered += scene.covers(x, y);
+  for (engine::Method m : methods) {
+    if (!by.count(m)) continue;
+    const engine::Bytes& b = by[m].front()->bytes;
+    md << "| " << engine::method_name(m) << " at the end: " << b.describe() << " | " << b.total() << " |\n";
+  }
+  md << "\nPixels whose ray meets the volume: " << covered << " of " << w * h
+     << " (the others are never refined and, for vp, get no cells).\n";
+  if (stopped) md << "\nInterrupted by " << interrupt_name() << ": runs not listed were not run.\n";
+  datasets::write_file_atomically((fs::path(out) / "anytime.md").string(), [&](std::ostream& o) { o << md.str(); });
+  std::printf("wrote %s/anytime.csv and anytime.md (%zu runs)\n", out.c_str(), runs.size());
+  return stopped ? 130 : 0;
+}
+
+}  // namespace vplane::harness

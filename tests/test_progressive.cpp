@@ -1,0 +1,305 @@
+// The progressive schedule and what it rests on: refining a coarse image
+// all the way to level 0 gives the direct level-0 image (vp within its
+// rounding, sb and exact equal); the region of interest goes first; an
+// all-transparent transfer function takes no sample; a transfer-function
+// change shows on the very next render; images and counters do not depend
+// on the thread count.
+#include <gtest/gtest.h>
+
+#include <algorithm>
+#include <cmath>
+
+#include <tbb/global_control.h>
+
+#include "datasets/transfer_function.h"
+#include "engine/progressive.h"
+#include "engine/renderer.h"
+#include "octree/pyramid.h"
+#include "tests/worlds.h"
+
+using namespace vplane;
+
+namespace {
+
+std::unique_ptr<engine::Scene> pyramid_scene(std::shared_ptr<datasets::Volume> v, const engine::Camera& cam,
+                                             engine::SceneOptions o, int top,
+                                             datasets::TransferFunction tf = datasets::TransferFunction::sloth_default()) {
+  const octree::Pyramid p(v, top);
+  std::vector<engine::LevelSpec> levels;
+  for (int l = 0; l <= top; ++l) levels.push_back({p.level(l), 1 << l, "L" + std::to_string(l)});
+  return std::make_unique<engine::Scene>(cam, std::move(levels), std::move(tf), o);
+}
+
+engine::SceneState at(int base) {
+  engine::SceneState s;
+  s.base = base;
+  return s;
+}
+
+double max_diff(const std::vector<glm::vec4>& a, const std::vector<glm::vec4>& b) {
+  double m = 0.0;
+  for (std::size_t i = 0; i < a.size(); ++i)
+    for (int c = 0; c < 4; ++c) m = std::max(m, double(std::abs(a[i][c] - b[i][c])));
+  return m;
+}
+
+engine::RendererOptions plane(int rate) {
+  engine::RendererOptions ro;
+  ro.plane.rate = rate;
+  return ro;
+}
+
+datasets::TransferFunction tf_from(const std::string& json) { return datasets::TransferFunction::parse(json, "test"); }
+
+// Every class of the sloth's function with zero opacity.
+datasets::TransferFunction clear_tf() {
+  return tf_from(R"({"unit_distance": 1, "classes": [
+    {"name": "soft", "range": [-900, 3072], "color": [1, 1, 1], "opacity": [[-900, 0], [3072, 0]]}]})");
+}
+
+// Makes the air visible too: a region every octree leaf of the shells'
+// surroundings was transparent under before.
+datasets::TransferFunction foggy_tf() {
+  return tf_from(R"({"unit_distance": 1, "classes": [
+    {"name": "air", "range": [-1100, -950], "color": [0.2, 0.4, 0.9], "opacity": [[-1100, 0.01], [-950, 0.01]]},
+    {"name": "heart", "range": [150, 3072], "color": [0.95, 0.1, 0.1], "opacity": [[150, 0], [300, 0.3], [3072, 0.3]]}]})");
+}
+
+void check_progressive(const engine::Scene& sc, double termination) {
+  const int top = sc.levels() - 1;
+  const int n = 64;
+  auto direct_exact = engine::make_renderer(engine::Method::exact, sc, at(0));
+  auto direct_vp = engine::make_renderer(engine::Method::vp, sc, at(0), plane(8));
+  engine::Counters c;
+  direct_exact->render(c);
+  direct_vp->render(c);
+  for (auto m : {engine::Method::vp, engine::Method::sb, engine::Method::sb_array, engine::Method::exact}) {
+    auto r = engine::make_renderer(m, sc, at(top), plane(8));
+    engine::ProgressiveOptions po;
+    po.batches = 5;
+    po.roi = engine::Region{2, 2, 9, 7, nullptr};
+    std::vector<int> passes;
+    engine::ProgressiveHooks hooks;
+    hooks.pass_done = [&](const engine::Renderer& rr, int level) {
+      passes.push_back(level);
+      EXPECT_EQ(rr.validate(), "");
+    };
+    const engine::ProgressiveResult res = engine::run_progressive(*r, po, hooks);
+    SCOPED_TRACE(std::string(engine::method_name(m)));
+    EXPECT_EQ(res.stopped_by, "level 0");
+    EXPECT_EQ(res.level, 0);
+    ASSERT_EQ(passes.size(), static_cast<std::size_t>(top + 1));
+    for (int l = 0; l <= top; ++l) EXPECT_EQ(passes[static_cast<std::size_t>(l)], top - l);
+    // The log: one point for the coarse image, then one per batch.
+    ASSERT_FALSE(res.log.empty());
+    for (std::size_t k = 1; k < res.log.size(); ++k) {
+      EXPECT_GE(res.log[k].elapsed_s, res.log[k - 1].elapsed_s);
+      EXPECT_GE(res.log[k].samples, res.log[k - 1].samples);
+    }
+    if (m != engine::Method::exact) {
+      EXPECT_GT(res.log.size(), static_cast<std::size_t>(top + 1));
+    }
+    const auto img = r->image(), ex = direct_exact->image();
+    if (m == engine::Method::vp) {
+      // Against the direct level-0 vp image: the same samples with the
+      // carry policy's counts, so equal up to 8-bit colour rounding. With
+      // early termination the refined ray also keeps the fine samples
+      // behind the point where a direct ray stops (the coarse ray went that
+      // far): they hold at most the termination's share of the cells.
+      const double slack = termination > 0.0 ? termination + 1.0 / n : 0.0;
+      EXPECT_LE(max_diff(img, direct_vp->image()), 1.0 / 255.0 + 1e-6 + slack);
+      if (termination == 0.0) {
+        EXPECT_EQ(img, direct_vp->image());
+      }
+      // Against exact level 0: within the plane's bound, pixel by pixel.
+      for (int y = 0; y < sc.height(); ++y)
+        for (int x = 0; x < sc.width(); ++x) {
+          std::vector<engine::Sample> s;
+          engine::Counters wc;
+          sc.walk(at(0), x, y, 0, 0.0, s, wc);
+          const double bound = engine::carry_bound(std::span<const engine::Sample>(s), n) + 0.5 / 255.0 + 1e-5 + slack;
+          const std::size_t i = static_cast<std::size_t>(y) * sc.width() + x;
+          for (int ch = 0; ch < 3; ++ch) ASSERT_LE(std::abs(img[i][ch] - ex[i][ch]), bound) << x << "," << y;
+          ASSERT_LE(std::abs(img[i].a - ex[i].a), 0.5 / n + 1e-6 + slack) << x << "," << y;
+        }
+    } else {
+      EXPECT_LE(max_diff(img, ex), 2e-6);
+    }
+  }
+}
+
+}  // namespace
+
+TEST(Progressive, RefiningToLevel0GivesTheDirectLevel0Image) {
+  auto v = shells(41, {24, 20, 36});
+  engine::SceneOptions o;
+  o.termination = 0.0;
+  check_progressive(*pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2), 0.0);
+}
+
+TEST(Progressive, WithEarlyTerminationAndPerspective) {
+  auto v = shells(42, {22, 18, 30});
+  engine::SceneOptions o;
+  o.termination = 0.05;
+  o.step = 0.75;
+  const auto cam = engine::Camera::perspective(v->dims(), v->spacing(), glm::dvec3(24, 12, -20),
+                                               glm::dvec3(10, 9, 15), glm::dvec3(0, 1, 0), 35.0, 20, 18);
+  check_progressive(*pyramid_scene(v, cam, o, 3), o.termination);
+}
+
+TEST(Progressive, RegionOfInterestIsRefinedFirst) {
+  auto v = shells(43);
+  engine::SceneOptions o;
+  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
+  auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(4));
+  engine::Counters c;
+  r->render(c);
+  const engine::Region roi{3, 4, 10, 9, nullptr};
+  std::size_t roi_count = 0;
+  const auto order = engine::pass_order(*r, 2, roi, roi_count);
+  EXPECT_EQ(roi_count, 7u * 5u);  // every pixel of the shells' image is covered
+  for (std::size_t i = 0; i < order.size(); ++i) {
+    const int x = static_cast<int>(order[i] % static_cast<std::uint32_t>(sc->width()));
+    const int y = static_cast<int>(order[i] / static_cast<std::uint32_t>(sc->width()));
+    EXPECT_EQ(roi.contains(x, y, sc->width()), i < roi_count) << i;
+  }
+  // After the first batch exactly the region is one level finer.
+  engine::ProgressiveOptions po;
+  po.roi = roi;
+  po.batches = 4;
+  int points = 0;
+  engine::ProgressiveHooks hooks;
+  hooks.stop = [&] {
+    if (++points == 2) {
+      for (int y = 0; y < sc->height(); ++y)
+        for (int x = 0; x < sc->width(); ++x)
+          EXPECT_EQ(sc->pixel_level(r->state(), x, y), roi.contains(x, y, sc->width()) ? 1 : 2) << x << "," << y;
+      return true;
+    }
+    return false;
+  };
+  auto r2 = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(4));
+  r.swap(r2);
+  const auto res = engine::run_progressive(*r, po, hooks);
+  EXPECT_EQ(res.stopped_by, "interrupted");
+  EXPECT_EQ(res.log.size(), 2u);
+}
+
+TEST(Progressive, StopsAtTheBudgetAndAtTheTarget) {
+  auto v = shells(44);
+  engine::SceneOptions o;
+  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
+  auto ref = engine::make_renderer(engine::Method::exact, *sc, at(0));
+  engine::Counters c;
+  ref->render(c);
+  const auto truth = ref->image();
+  auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(8));
+  engine::ProgressiveOptions po;
+  po.budget_s = 1e-12;
+  auto res = engine::run_progressive(*r, po);
+  EXPECT_EQ(res.stopped_by, "budget");
+  EXPECT_EQ(res.log.size(), 1u);
+  EXPECT_TRUE(std::isnan(res.log[0].rmse));
+  // A target between the coarse image's error and zero stops on the way.
+  auto rmse = [&](const engine::Renderer& rr) {
+    const auto img = rr.image();
+    double s = 0.0;
+    for (std::size_t i = 0; i < img.size(); ++i)
+      for (int ch = 0; ch < 4; ++ch) s += double(img[i][ch] - truth[i][ch]) * double(img[i][ch] - truth[i][ch]);
+    return std::sqrt(s / double(4 * img.size()));
+  };
+  engine::ProgressiveHooks hooks;
+  hooks.error = rmse;
+  auto r2 = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(8));
+  po.budget_s = 1e9;
+  po.target_rmse = 0.0;
+  auto full = engine::run_progressive(*r2, po, hooks);
+  ASSERT_GE(full.log.size(), 3u);
+  const double first = full.log.front().rmse, last = full.log.back().rmse;
+  EXPECT_LT(last, first);
+  po.target_rmse = 0.5 * (first + last);
+  auto r3 = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(8));
+  auto part = engine::run_progressive(*r3, po, hooks);
+  EXPECT_EQ(part.stopped_by, "target");
+  EXPECT_LE(part.log.back().rmse, po.target_rmse);
+  EXPECT_LT(part.log.size(), full.log.size());
+  // A target without an error measure is refused.
+  auto r4 = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(8));
+  EXPECT_THROW(engine::run_progressive(*r4, po), std::invalid_argument);
+}
+
+TEST(Progressive, AllTransparentTransferFunctionTakesNoSample) {
+  auto v = shells(45);
+  engine::SceneOptions o;
+  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2, clear_tf());
+  for (auto m : {engine::Method::exact, engine::Method::vp, engine::Method::sb, engine::Method::sb_array}) {
+    auto r = engine::make_renderer(m, *sc, at(2), plane(8));
+    const auto res = engine::run_progressive(*r, {});
+    EXPECT_EQ(res.counters.samples, 0u) << engine::method_name(m);
+    EXPECT_GT(res.counters.skipped, 0u);
+    for (const auto& p : r->image()) ASSERT_EQ(p, glm::vec4(0.0f));
+  }
+}
+
+TEST(Progressive, TransferFunctionChangeShowsOnTheNextRender) {
+  auto v = shells(46);
+  engine::SceneOptions o;
+  const auto cam = engine::Camera::ortho(v->dims(), v->spacing(), glm::dvec3(0.3, -0.2, 1.0), glm::dvec3(0, 1, 0),
+                                         22, 20, 1.2);
+  auto sc = pyramid_scene(v, cam, o, 1);
+  auto fresh = pyramid_scene(v, cam, o, 1, foggy_tf());
+  for (auto m : {engine::Method::exact, engine::Method::vp, engine::Method::sb, engine::Method::sb_array}) {
+    auto r = engine::make_renderer(m, *sc, at(0), plane(8));
+    engine::Counters c1;
+    r->render(c1);
+    const auto before = r->image();
+    sc->set_transfer_function(foggy_tf());
+    engine::Counters c2, c3;
+    r->render(c2);
+    auto f = engine::make_renderer(m, *fresh, at(0), plane(8));
+    f->render(c3);
+    EXPECT_NE(r->image(), before) << engine::method_name(m);
+    EXPECT_EQ(r->image(), f->image()) << engine::method_name(m);
+    EXPECT_EQ(c2.samples, c3.samples);
+    EXPECT_EQ(c2.skipped, c3.skipped);
+    sc->set_transfer_function(datasets::TransferFunction::sloth_default());
+  }
+}
+
+TEST(Progressive, ImagesAndCountersDoNotDependOnThreads) {
+  auto v = shells(47, {30, 26, 40});
+  engine::SceneOptions o;
+  o.termination = 0.02;
+  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
+  std::vector<glm::vec4> img[2];
+  std::uint64_t samples[2], cells[2];
+  for (int t : {1, 2}) {
+    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(t));
+    auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(8));
+    const auto res = engine::run_progressive(*r, {});
+    img[t - 1] = r->image();
+    samples[t - 1] = res.counters.samples;
+    cells[t - 1] = res.counters.cells_written;
+  }
+  EXPECT_EQ(img[0], img[1]);
+  EXPECT_EQ(samples[0], samples[1]);
+  EXPECT_EQ(cells[0], cells[1]);
+}
+
+TEST(Progressive, RefinePixelsRejectsBadInput) {
+  auto v = shells(48);
+  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), {}, 1);
+  auto r = engine::make_renderer(engine::Method::vp, *sc, at(1), plane(4));
+  engine::Counters c;
+  r->render(c);
+  const std::uint32_t bad[] = {static_cast<std::uint32_t>(sc->width() * sc->height())};
+  EXPECT_THROW(r->refine_pixels(bad, 0, c), std::invalid_argument);
+  const std::uint32_t ok[] = {0, 0, 5};
+  EXPECT_THROW(r->refine_pixels(ok, 7, c), std::invalid_argument);
+  r->refine_pixels(ok, 0, c);  // a pixel listed twice is refined once
+  EXPECT_EQ(r->validate(), "");
+  engine::ProgressiveOptions po;
+  po.batches = 0;
+  auto r2 = engine::make_renderer(engine::Method::vp, *sc, at(1), plane(4));
+  EXPECT_THROW(engine::run_progressive(*r2, po), std::invalid_argument);
+}
