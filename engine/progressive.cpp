@@ -19,44 +19,16 @@ double seconds(Clock::duration d) { return std::chrono::duration<double>(d).coun
 
 }  // namespace
 
-std::vector<std::uint32_t> pass_order(const Renderer& renderer, int from, const std::optional<Region>& roi,
-                                      std::size_t& roi_count) {
+double pixel_estimate(const Renderer& renderer, int x, int y, std::vector<Renderer::Contribution>& cs) {
   const Scene& scene = renderer.scene();
-  const int w = scene.width(), h = scene.height();
-  const auto n = static_cast<std::size_t>(w) * h;
-  // Estimates of every pixel; -1 marks a pixel no ray of which meets the
-  // volume (never refined: there is nothing there).
-  std::vector<double> est(n, -1.0);
+  const int level = scene.pixel_level(renderer.state(), x, y);
+  if (level == 0 || !renderer.contributions(x, y, cs)) return 0.0;
   const octree::Octree* tree = scene.tree(0);
-  tbb::parallel_for(tbb::blocked_range<int>(0, h), [&](const tbb::blocked_range<int>& r) {
-    std::vector<Renderer::Contribution> cs;
-    for (int y = r.begin(); y < r.end(); ++y)
-      for (int x = 0; x < w; ++x) {
-        if (!scene.covers(x, y)) continue;
-        double e = 0.0;
-        if (renderer.contributions(x, y, cs))
-          for (const Renderer::Contribution& c : cs)
-            e += double(c.weight) *
-                 (tree ? double(tree->leaf_spread(scene.sample_point(x, y, c.key, from))) : 1.0);
-        est[static_cast<std::size_t>(y) * w + x] = e;
-      }
-  });
-  std::vector<std::uint32_t> order;
-  order.reserve(n);
-  for (std::size_t i = 0; i < n; ++i)
-    if (est[i] >= 0.0) order.push_back(static_cast<std::uint32_t>(i));
-  auto in_roi = [&](std::uint32_t i) {
-    return roi && roi->contains(static_cast<int>(i % static_cast<std::uint32_t>(w)),
-                                static_cast<int>(i / static_cast<std::uint32_t>(w)), w);
-  };
-  std::stable_sort(order.begin(), order.end(), [&](std::uint32_t a, std::uint32_t b) {
-    const bool ra = in_roi(a), rb = in_roi(b);
-    if (ra != rb) return ra;
-    return est[a] > est[b];
-  });
-  roi_count = 0;
-  while (roi_count < order.size() && in_roi(order[roi_count])) ++roi_count;
-  return order;
+  const Ray ray = scene.camera().ray(x, y);
+  double e = 0.0;
+  for (const Renderer::Contribution& c : cs)
+    e += double(c.weight) * (tree ? double(tree->leaf_spread(scene.sample_point(ray, c.key, level))) : 1.0);
+  return e * double(scene.factor(level) - 1);
 }
 
 ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& options,
@@ -68,11 +40,13 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
     throw std::invalid_argument("progressive: batches per pass must be in [1, 2^20]");
   if (options.target_rmse > 0.0 && !hooks.error)
     throw std::invalid_argument("progressive: an error target needs an error measure (a reference image)");
+  const Scene& scene = renderer.scene();
+  const int w = scene.width(), h = scene.height();
   ProgressiveResult res;
   Clock::duration work{};
-  int level = renderer.state().base;
+  const int top = renderer.state().base;
+  int level = top;  // the coarsest level of a covered pixel
   std::size_t refined = 0;
-  const bool whole_levels = renderer.method() == Method::exact;
 
   // One point of the log; true when a stop condition holds.
   auto point = [&](bool pass_end) {
@@ -89,57 +63,133 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
     if (hooks.stop && hooks.stop()) return res.stopped_by = "interrupted", true;
     return false;
   };
+  auto reached = [&](int l) {
+    level = l;
+    res.level = l;
+    if (hooks.pass_done) hooks.pass_done(renderer, l);
+  };
 
   auto t0 = Clock::now();
   renderer.render(res.counters);
   work += Clock::now() - t0;
-  res.level = level;
-  if (hooks.pass_done) hooks.pass_done(renderer, level);
+  reached(top);
   if (point(true)) return res;
+  if (top == 0) {
+    res.stopped_by = "level 0";
+    return res;
+  }
 
-  while (level > 0) {
-    const int to = level - 1;
-    t0 = Clock::now();
-    std::size_t roi_count = 0;
-    const std::vector<std::uint32_t> order = pass_order(renderer, level, whole_levels ? std::nullopt : options.roi,
-                                                        roi_count);
-    const Clock::duration est = Clock::now() - t0;
-    work += est;
-    res.estimate_s += seconds(est);
-    // Batches: the region of interest as one, then the rest in equal parts
-    // (exact: the whole level at once, from scratch).
-    std::vector<std::size_t> cuts{0};
-    if (whole_levels) {
-      cuts.push_back(order.size());
-    } else {
-      if (roi_count > 0) cuts.push_back(roi_count);
-      const std::size_t rest = order.size() - roi_count;
-      const auto b = static_cast<std::size_t>(options.batches);
-      for (std::size_t k = 1; k <= b; ++k) {
-        const std::size_t c = roi_count + (rest * k) / b;
-        if (c > cuts.back()) cuts.push_back(c);
-      }
-    }
-    level = to;
-    refined = 0;
-    for (std::size_t k = 0; k + 1 < cuts.size(); ++k) {
-      const std::span<const std::uint32_t> batch(order.data() + cuts[k], cuts[k + 1] - cuts[k]);
+  if (renderer.method() == Method::exact) {
+    // Each level from scratch: every covered pixel at once.
+    std::vector<std::uint32_t> all;
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x)
+        if (scene.covers(x, y)) all.push_back(static_cast<std::uint32_t>(y * w + x));
+    for (int l = top - 1; l >= 0; --l) {
       t0 = Clock::now();
-      renderer.refine_pixels(batch, to, res.counters);
+      renderer.refine_pixels(all, l, res.counters);
       work += Clock::now() - t0;
-      refined = cuts[k + 1];
-      const bool end = k + 2 == cuts.size();
-      if (end) {
-        res.level = to;
-        if (hooks.pass_done) hooks.pass_done(renderer, to);
-      }
-      if (point(end)) return res;
-    }
-    if (cuts.size() == 1) {  // no covered pixel: nothing to refine
-      res.level = to;
-      if (hooks.pass_done) hooks.pass_done(renderer, to);
+      refined += all.size();
+      reached(l);
       if (point(true)) return res;
     }
+    res.stopped_by = "level 0";
+    return res;
+  }
+
+  // vp, sb: the queue. Pixels still to refine (covered, above level 0),
+  // their estimates, and how many pixels sit at each level.
+  t0 = Clock::now();
+  const auto n = static_cast<std::size_t>(w) * h;
+  std::vector<double> est(n, 0.0);
+  std::vector<std::uint32_t> open;
+  std::vector<std::size_t> at_level(static_cast<std::size_t>(top) + 1, 0);
+  for (int y = 0; y < h; ++y)
+    for (int x = 0; x < w; ++x)
+      if (scene.covers(x, y)) {
+        open.push_back(static_cast<std::uint32_t>(y * w + x));
+        ++at_level[static_cast<std::size_t>(top)];
+      }
+  auto estimate = [&](std::span<const std::uint32_t> pixels) {
+    tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pixels.size(), 256), [&](const tbb::blocked_range<std::size_t>& r) {
+      std::vector<Renderer::Contribution> cs;
+      for (std::size_t i = r.begin(); i < r.end(); ++i) {
+        const std::uint32_t p = pixels[i];
+        est[p] = pixel_estimate(renderer, static_cast<int>(p % static_cast<std::uint32_t>(w)),
+                                static_cast<int>(p / static_cast<std::uint32_t>(w)), cs);
+      }
+    });
+  };
+  estimate(open);
+  auto level_of = [&](std::uint32_t p) {
+    return scene.pixel_level(renderer.state(), static_cast<int>(p % static_cast<std::uint32_t>(w)),
+                             static_cast<int>(p / static_cast<std::uint32_t>(w)));
+  };
+  auto in_roi = [&](std::uint32_t p) {
+    return options.roi && options.roi->contains(static_cast<int>(p % static_cast<std::uint32_t>(w)),
+                                                static_cast<int>(p / static_cast<std::uint32_t>(w)), w);
+  };
+  // Strict total order: region first, then larger estimates, then index.
+  auto before = [&](std::uint32_t a, std::uint32_t b) {
+    const bool ra = in_roi(a), rb = in_roi(b);
+    if (ra != rb) return ra;
+    if (est[a] != est[b]) return est[a] > est[b];
+    return a < b;
+  };
+  const std::size_t batch_size = std::max<std::size_t>(1, (open.size() + static_cast<std::size_t>(options.batches) - 1) /
+                                                              static_cast<std::size_t>(options.batches));
+  const Clock::duration est0 = Clock::now() - t0;
+  work += est0;
+  res.estimate_s += seconds(est0);
+  std::vector<std::uint32_t> batch;
+  while (!open.empty()) {
+    t0 = Clock::now();
+    // The next batch: the first batch_size pixels in the order, but never
+    // region and other pixels mixed.
+    std::size_t k = std::min(batch_size, open.size());
+    std::nth_element(open.begin(), open.begin() + static_cast<std::ptrdiff_t>(k - 1), open.end(), before);
+    if (options.roi) {
+      std::sort(open.begin(), open.begin() + static_cast<std::ptrdiff_t>(k), before);
+      if (in_roi(open[0]))
+        while (k > 1 && !in_roi(open[k - 1])) --k;
+    }
+    batch.assign(open.begin(), open.begin() + static_cast<std::ptrdiff_t>(k));
+    std::sort(batch.begin(), batch.end());  // memory order for the refinement
+    const Clock::duration sel = Clock::now() - t0;
+    // One level finer each; the batch's pixels may sit at different
+    // levels, so one call per level they come from.
+    t0 = Clock::now();
+    std::vector<std::vector<std::uint32_t>> groups(static_cast<std::size_t>(top) + 1);
+    for (std::uint32_t p : batch)
+      groups[static_cast<std::size_t>(level_of(p))].push_back(p);
+    for (int l = top; l >= 1; --l) {
+      auto& g = groups[static_cast<std::size_t>(l)];
+      if (!g.empty()) renderer.refine_pixels(g, l - 1, res.counters);
+      at_level[static_cast<std::size_t>(l)] -= g.size();
+      at_level[static_cast<std::size_t>(l) - 1] += g.size();
+    }
+    const Clock::duration ref = Clock::now() - t0;
+    t0 = Clock::now();
+    estimate(batch);
+    // Pixels at level 0 leave the queue.
+    open.erase(std::remove_if(open.begin(), open.end(), [&](std::uint32_t p) { return level_of(p) == 0; }), open.end());
+    const Clock::duration sel2 = Clock::now() - t0;
+    work += sel + ref + sel2;
+    res.estimate_s += seconds(sel + sel2);
+    refined += batch.size();
+    // Levels every covered pixel has now reached.
+    int coarsest = 0;
+    for (int l = top; l >= 0; --l)
+      if (at_level[static_cast<std::size_t>(l)] > 0) {
+        coarsest = l;
+        break;
+      }
+    bool end = false;
+    while (level > coarsest) {
+      reached(level - 1);
+      end = true;
+    }
+    if (point(end)) return res;
   }
   res.stopped_by = "level 0";
   return res;

@@ -8,12 +8,18 @@
 // buffer (what Ke and Chang built it for), and for exact a re-render of the
 // whole level from scratch.
 //
-// Order within a pass: the pixels of the region of interest first, then by
-// an error estimate, largest first: the sum over the pixel's samples of the
-// value range of the octree leaf the sample lies in times the share of the
-// pixel the sample holds (for vp the cells it owns over K^2). A pass runs in
-// batches; after each the anytime log gets a point and the stop conditions
-// are checked.
+// Order (vp, sb): one queue over all pixels. Each batch takes the pixels
+// with the largest error estimate one level finer, then estimates them
+// again: the pixels of the region of interest first (until they reach
+// level 0), then by the estimate, largest first (ties by pixel index). A
+// pixel's estimate at level L is (2^L - 1) times the sum over its samples of
+// the value range of the level-0 octree leaf the sample lies in times the
+// share of the pixel the sample holds (for vp the cells it owns over K^2):
+// where the data vary and the sample shows, a coarse sample is wrong. So a
+// detailed pixel may reach level 0 before a flat one leaves the first
+// level; a level's pass is done when the last pixel reaches it. exact
+// re-renders each level whole. After each batch the anytime log gets a point
+// and the stop conditions are checked.
 #pragma once
 
 #include <cstdint>
@@ -31,22 +37,22 @@ struct ProgressiveOptions {
   double budget_s = std::numeric_limits<double>::infinity();  // work time, s
   double target_rmse = 0.0;  // stop at or below this measured error (0 = off)
   std::optional<Region> roi;  // refined first in every pass
-  int batches = 16;           // batches per pass outside the region of interest (vp, sb)
+  int batches = 16;           // vp, sb: a batch is 1/batches of the covered pixels
 };
 
 struct AnytimePoint {
   double elapsed_s = 0.0;     // work time since the start (hooks excluded)
   std::uint64_t samples = 0;  // volume samples taken so far
   double rmse = std::numeric_limits<double>::quiet_NaN();  // from the error hook, NaN without one
-  int level = 0;              // the level the pass is taking pixels to
-  std::size_t refined = 0;    // pixels at that level so far
-  bool pass_end = false;      // the last point of a pass
+  int level = 0;              // the coarsest level any covered pixel is at
+  std::size_t refined = 0;    // pixel refinements (one level each) so far
+  bool pass_end = false;      // the point at which `level` was reached
 };
 
 struct ProgressiveHooks {
   // Error of the renderer's current image (not timed); empty = none.
   std::function<double(const Renderer&)> error;
-  // After each finished pass, the renderer at `level` (not timed).
+  // When every covered pixel has reached `level` (not timed).
   std::function<void(const Renderer&, int level)> pass_done;
   // Polled between batches: true stops the run (an interruption).
   std::function<bool()> stop;
@@ -66,11 +72,8 @@ struct ProgressiveResult {
 ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& options,
                                   const ProgressiveHooks& hooks = {});
 
-// The pixel order of one pass for a renderer whose pixels are at `from`:
-// region-of-interest pixels first, then by estimate, largest first (ties by
-// index); only pixels whose ray meets the volume. `roi_count` gets the
-// number of region pixels at the front.
-std::vector<std::uint32_t> pass_order(const Renderer& renderer, int from, const std::optional<Region>& roi,
-                                      std::size_t& roi_count);
+// The error estimate of pixel (x, y) at its current level (see above);
+// `scratch` is reused between calls.
+double pixel_estimate(const Renderer& renderer, int x, int y, std::vector<Renderer::Contribution>& scratch);
 
 }  // namespace vplane::engine

@@ -97,6 +97,28 @@ void Scene::set_transfer_function(datasets::TransferFunction tf) {
   }
 }
 
+bool Scene::may_select(int x, int y, const std::bitset<256>& classes, std::uint32_t key_lo,
+                       std::uint32_t key_hi) const {
+  if (classes.none()) return true;
+  const Ray ray = camera_.ray(x, y);
+  if (!ray.hits()) return false;
+  std::vector<int> list;
+  for (int c = 0; c < tf_.class_count(); ++c)
+    if (classes.test(static_cast<std::size_t>(c))) list.push_back(c);
+  if (list.empty()) return false;  // no class of the function: nothing selected
+  // Sample positions of keys in [key_lo, key_hi) at any level lie in
+  // [key_lo S, key_hi S) (a coarse sample's key is the start of its span).
+  const double lo = std::max(ray.t0, double(key_lo) * step_world_);
+  const double hi = std::min(ray.t1, double(key_hi) * step_world_ + double(factor(levels() - 1)) * step_world_);
+  if (!(lo < hi)) return false;
+  for (const Level& lv : levels_) {
+    if (!lv.tree) return true;
+    octree::Octree::RayCursor cur(*lv.tree, ray.origin, ray.dir, &list);
+    if (cur.next(lo).a < hi) return true;
+  }
+  return false;
+}
+
 double Scene::edited_opacity(const SceneState& state, int x, int y, std::uint8_t class_id, std::uint32_t key,
                              double o) const {
   // Opacities are float-valued at every stage, as the structures store

@@ -151,9 +151,17 @@ class Scene {
   // World position of the sample with depth key `key` at `level` on pixel
   // (x, y)'s ray (the centre of its segment).
   glm::dvec3 sample_point(int x, int y, std::uint32_t key, int level) const {
-    const Ray r = camera_.ray(x, y);
-    return r.origin + r.dir * ((double(key) + 0.5 * factor(level)) * step_world_);
+    return sample_point(camera_.ray(x, y), key, level);
   }
+  glm::dvec3 sample_point(const Ray& ray, std::uint32_t key, int level) const {
+    return ray.origin + ray.dir * ((double(key) + 0.5 * factor(level)) * step_world_);
+  }
+  // Region query along one ray: false only if no sample of pixel (x, y)
+  // with a key in [key_lo, key_hi), at any level, can be of one of the
+  // edit's classes (the octrees' class presence); true when the edit
+  // selects every class. What lets a selective edit pass over pixels whose
+  // ray never meets the selected class.
+  bool may_select(int x, int y, const std::bitset<256>& classes, std::uint32_t key_lo, std::uint32_t key_hi) const;
   // The level pixel (x, y) starts from in `state`.
   int pixel_level(const SceneState& state, int x, int y) const {
     return state.pixel_levels.empty() ? state.base

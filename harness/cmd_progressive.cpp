@@ -3,6 +3,8 @@
 // (engine/progressive.h), for one or more methods side by side, with an
 // anytime log of work time, samples and error against the exact level-0
 // image.
+#include <malloc.h>
+
 #include <algorithm>
 #include <chrono>
 #include <cmath>
@@ -102,7 +104,7 @@ int cmd_progressive(Args& args) {
         "re-renders each level from scratch. In a pass the pixels of the region of interest go first,\n"
         "then the others by an error estimate (octree value range times the share of the pixel each\n"
         "sample holds), in N batches (default 16). Several methods run interleaved, R times each\n"
-        "(default 1). Writes DIR/anytime.csv (method, run, elapsed_s, samples, rmse, ...),\n"
+        "(default 1; with more, one warm-up run each first). Writes DIR/anytime.csv (method, run, elapsed_s, samples, rmse, ...),\n"
         "DIR/anytime.md (median time to each error level, bytes by structure), DIR/reference.png and\n"
         "each pass's image of the first run, DIR/<method>_L<level>.png, unless --no-images.\n");
     return 0;
@@ -128,21 +130,17 @@ int cmd_progressive(Args& args) {
   engine::SceneOptions so = scene_options_from(args);
   const engine::Keep keep = parse_keep(args.get_or("sb-samples", "all"), args.command() + " --sb-samples");
   const bool images = !args.flag("no-images");
-  // The output directory: created if absent (its parent must exist).
+  // The output directory: created if absent, once every input has been
+  // read; its parent must exist.
   {
     const fs::path d(out);
     std::error_code ec;
     if (fs::exists(d, ec) && !fs::is_directory(d, ec))
       throw datasets::InputError(out, "--out must be a directory, and this is a file");
-    if (!fs::exists(d, ec)) {
-      const fs::path parent = d.has_parent_path() ? d.parent_path() : fs::path(".");
-      if (!fs::is_directory(parent, ec))
-        throw datasets::InputError(out, "cannot create the output directory: " + parent.string() + " does not exist");
-      fs::create_directory(d, ec);
-      if (ec) throw datasets::InputError(out, "cannot create the output directory: " + ec.message());
-    }
+    const fs::path parent = d.has_parent_path() ? d.parent_path() : fs::path(".");
+    if (!fs::exists(d, ec) && !fs::is_directory(parent, ec))
+      throw datasets::InputError(out, "cannot create the output directory: " + parent.string() + " does not exist");
   }
-
   std::shared_ptr<const datasets::Volume> vol;
   std::string where = file;
   if (phantom) {
@@ -178,6 +176,11 @@ int cmd_progressive(Args& args) {
   std::optional<engine::Region> roi;
   if (auto r = args.get("roi")) roi = parse_roi(*r, w, h, args.command());
 
+  {
+    std::error_code ec;
+    if (!fs::exists(out, ec)) fs::create_directory(out, ec);
+    if (ec) throw datasets::InputError(out, "cannot create the output directory: " + ec.message());
+  }
   // The truth: exact at level 0 (not timed).
   engine::SceneState s0;
   auto ref = engine::make_renderer(engine::Method::exact, scene, s0);
@@ -195,6 +198,22 @@ int cmd_progressive(Args& args) {
   popt.roi = roi;
   popt.batches = batches;
   install_interrupt_handlers();
+  // Freed memory stays with the process, so that no method pays the page
+  // faults of memory another method just gave back; with several runs, one
+  // warm-up run of each method first (not recorded).
+  mallopt(M_TRIM_THRESHOLD, 1 << 30);
+  mallopt(M_MMAP_THRESHOLD, 1 << 30);
+  if (repeat > 1)
+    for (engine::Method m : methods) {
+      if (interrupted()) break;
+      engine::SceneState st;
+      st.base = top;
+      auto r = engine::make_renderer(m, scene, st, ro);
+      engine::ProgressiveHooks hooks;
+      hooks.stop = [] { return interrupted(); };
+      std::fprintf(stderr, "progressive: warm-up %s\n", std::string(engine::method_name(m)).c_str());
+      engine::run_progressive(*r, popt, hooks);
+    }
   std::vector<Run> runs;
   bool stopped = false;
   for (int k = 0; k < repeat && !stopped; ++k)
@@ -217,8 +236,8 @@ int cmd_progressive(Args& args) {
         };
       engine::ProgressiveResult res = engine::run_progressive(*r, popt, hooks);
       std::fprintf(stderr, "progressive: run %d/%d %s: level %d in %.3f s (%s; ordering %.3f s), rmse %.5f, %zu points\n", k + 1, repeat,
-                   std::string(engine::method_name(m)).c_str(), res.level, res.log.back().elapsed_s, res.estimate_s,
-                   res.stopped_by.c_str(), res.log.back().rmse, res.log.size());
+                   std::string(engine::method_name(m)).c_str(), res.level, res.log.back().elapsed_s,
+                   res.stopped_by.c_str(), res.estimate_s, res.log.back().rmse, res.log.size());
       runs.push_back({m, k, std::move(res), r->bytes()});
       if (runs.back().result.stopped_by == "interrupted") stopped = true;
       if (stopped) break;

@@ -343,5 +343,45 @@ bad "scaling bad scale" "--scales" scaling --scales 0 --out .
 bad "scaling bad rates" "--rates" scaling --rates 1 --out .
 bad "scaling missing directory" "no/dir" scaling --out no/dir
 
+# progressive: three methods side by side on the sloth, stop conditions,
+# and bad input.
+ok "progressive" progressive sloth.vdb --method vp,sb,exact --levels 2 --batches 4 --roi 40,60,80,120 --out pg 2>/dev/null
+if grep -q '^method,run,point,elapsed_s,samples,rmse,level,refined_pixels,pass_end$' pg/anytime.csv &&
+  grep -q '^# commit: ' pg/anytime.csv && [ "$(grep -c '^vp,0,' pg/anytime.csv)" -ge 5 ] &&
+  [ "$(grep -c '^exact,0,' pg/anytime.csv)" -eq 3 ] && grep -q '^| vp |' pg/anytime.md &&
+  grep -q 'octrees of levels 0..2' pg/anytime.md; then
+  passed=$((passed + 1)); else fail "progressive: files incomplete: $(head -12 pg/anytime.csv)"; fi
+for f in reference.png vp_L2.png vp_L1.png vp_L0.png sb_L0.png exact_L0.png; do
+  [ -s "pg/$f" ] || fail "progressive: pg/$f not written"
+done
+# Every method ends at level 0: sb and exact with no error, vp within its rounding.
+awk -F, '!/^#/ && $1 != "method" { last[$1] = $6; lvl[$1] = $7 } END {
+  exit !(lvl["vp"] == 0 && lvl["sb"] == 0 && lvl["exact"] == 0 && last["sb"] < 1e-6 && last["exact"] < 1e-6 && last["vp"] < 0.01) }' pg/anytime.csv &&
+  passed=$((passed + 1)) || fail "progressive: the runs do not end at level 0 with the expected error: $(tail -3 pg/anytime.csv)"
+ok "progressive budget" progressive sloth.vdb --levels 2 --budget-s 1e-6 --no-images --out pg2 2>/dev/null &&
+  grep -q '| budget |' pg2/anytime.md && [ ! -e pg2/reference.png ] && passed=$((passed + 1)) ||
+  fail "progressive budget: $(cat pg2/anytime.md 2>/dev/null | tail -3)"
+ok "progressive target" progressive sloth.vdb --levels 2 --target-rmse 0.1 --no-images --out pg2 2>/dev/null &&
+  grep -q '| target |' pg2/anytime.md && passed=$((passed + 1)) || fail "progressive target: $(tail -3 pg2/anytime.md)"
+rm -rf pg pg2
+bad "progressive unknown method" "bogus" progressive sloth.vdb --method vp,bogus --out pgx
+bad "progressive method twice" "twice" progressive sloth.vdb --method vp,vp --out pgx
+bad "progressive levels 9" "--levels" progressive sloth.vdb --levels 9 --out pgx
+bad "progressive roi syntax" "--roi" progressive sloth.vdb --roi 1,2,3 --out pgx
+bad "progressive roi outside" "--roi" progressive sloth.vdb --roi 0,0,500,10 --out pgx
+bad "progressive budget 0" "--budget-s" progressive sloth.vdb --budget-s 0 --out pgx
+bad "progressive target negative" "--target-rmse" progressive sloth.vdb --target-rmse -1 --out pgx
+bad "progressive batches 0" "--batches" progressive sloth.vdb --batches 0 --out pgx
+bad "progressive missing volume" "nothere.vdb" progressive nothere.vdb --out pgx
+bad "progressive no volume" "expects one volume" progressive --out pgx
+bad "progressive volume and phantom" "expects one volume" progressive sloth.vdb --phantom sloth --out pgx
+bad "progressive scale without phantom" "--scale" progressive sloth.vdb --scale 2 --out pgx
+bad "progressive unknown phantom" "bogus" progressive --phantom bogus --out pgx
+bad "progressive missing tf" "none.tf.json" progressive sloth.vdb --tf none.tf.json --out pgx
+bad "progressive out parent missing" "no/dir" progressive sloth.vdb --out no/dir/pg
+: >afile
+bad "progressive out is a file" "afile" progressive sloth.vdb --out afile
+rm -f afile
+
 echo "$passed passed, $failures failed"
 [ "$failures" -eq 0 ]

@@ -147,42 +147,65 @@ TEST(Progressive, WithEarlyTerminationAndPerspective) {
   check_progressive(*pyramid_scene(v, cam, o, 3), o.termination);
 }
 
-TEST(Progressive, RegionOfInterestIsRefinedFirst) {
+TEST(Progressive, RegionOfInterestFirstThenLargestEstimates) {
   auto v = shells(43);
   engine::SceneOptions o;
   auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
-  auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(4));
-  engine::Counters c;
-  r->render(c);
+  const int W = sc->width(), H = sc->height();
   const engine::Region roi{3, 4, 10, 9, nullptr};
-  std::size_t roi_count = 0;
-  const auto order = engine::pass_order(*r, 2, roi, roi_count);
-  EXPECT_EQ(roi_count, 7u * 5u);  // every pixel of the shells' image is covered
-  for (std::size_t i = 0; i < order.size(); ++i) {
-    const int x = static_cast<int>(order[i] % static_cast<std::uint32_t>(sc->width()));
-    const int y = static_cast<int>(order[i] / static_cast<std::uint32_t>(sc->width()));
-    EXPECT_EQ(roi.contains(x, y, sc->width()), i < roi_count) << i;
-  }
-  // After the first batch exactly the region is one level finer.
+  auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(4));
   engine::ProgressiveOptions po;
   po.roi = roi;
-  po.batches = 4;
+  po.batches = 4;  // 90 of the 360 pixels a batch; the region has 35
   int points = 0;
+  std::vector<double> est(static_cast<std::size_t>(W * H), 0.0);
+  std::vector<engine::Renderer::Contribution> cs;
+  std::size_t positive = 0;
   engine::ProgressiveHooks hooks;
   hooks.stop = [&] {
-    if (++points == 2) {
-      for (int y = 0; y < sc->height(); ++y)
-        for (int x = 0; x < sc->width(); ++x)
-          EXPECT_EQ(sc->pixel_level(r->state(), x, y), roi.contains(x, y, sc->width()) ? 1 : 2) << x << "," << y;
+    ++points;
+    for (int y = 0; y < H; ++y)
+      for (int x = 0; x < W; ++x) {
+        const int l = sc->pixel_level(r->state(), x, y);
+        const bool in = roi.contains(x, y, W);
+        if (points == 2) EXPECT_EQ(l, in ? 1 : 2) << x << "," << y;  // the region, one level finer
+        if (points == 3) EXPECT_EQ(l, in ? 0 : 2) << x << "," << y;  // the region at level 0
+      }
+    if (points == 3) {
+      // The estimates the next batch is chosen by.
+      for (int y = 0; y < H; ++y)
+        for (int x = 0; x < W; ++x) {
+          const double e = engine::pixel_estimate(*r, x, y, cs);
+          est[static_cast<std::size_t>(y * W + x)] = e;
+          if (roi.contains(x, y, W)) EXPECT_EQ(e, 0.0);  // level 0: nothing left to gain
+          positive += e > 0.0;
+        }
+    }
+    if (points == 4) {
+      // The batch was the 90 largest estimates outside the region.
+      double lo = 1e300, hi = -1.0;
+      std::size_t moved = 0;
+      for (int y = 0; y < H; ++y)
+        for (int x = 0; x < W; ++x) {
+          if (roi.contains(x, y, W)) continue;
+          const double e = est[static_cast<std::size_t>(y * W + x)];
+          if (sc->pixel_level(r->state(), x, y) == 1) {
+            lo = std::min(lo, e);
+            ++moved;
+          } else {
+            hi = std::max(hi, e);
+          }
+        }
+      EXPECT_EQ(moved, 90u);
+      EXPECT_GE(lo, hi);
       return true;
     }
     return false;
   };
-  auto r2 = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(4));
-  r.swap(r2);
   const auto res = engine::run_progressive(*r, po, hooks);
   EXPECT_EQ(res.stopped_by, "interrupted");
-  EXPECT_EQ(res.log.size(), 2u);
+  EXPECT_EQ(res.log.size(), 4u);
+  EXPECT_GT(positive, 100u);
 }
 
 TEST(Progressive, StopsAtTheBudgetAndAtTheTarget) {
