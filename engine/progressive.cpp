@@ -25,9 +25,20 @@ double pixel_estimate(const Renderer& renderer, int x, int y, std::vector<Render
   if (level == 0 || !renderer.contributions(x, y, cs)) return 0.0;
   const octree::Octree* tree = scene.tree(0);
   const Ray ray = scene.camera().ray(x, y);
-  double e = 0.0;
-  for (const Renderer::Contribution& c : cs)
+  double e = 0.0, shown = 0.0;
+  for (const Renderer::Contribution& c : cs) {
     e += double(c.weight) * (tree ? double(tree->leaf_spread(scene.sample_point(ray, c.key, level))) : 1.0);
+    shown += double(c.weight);
+  }
+  // What the coarse ray left vacant may hold fine detail the averaging
+  // lost (thin parts): the vacant share times the range of the first
+  // visible level-0 leaf along the ray, if there is one.
+  const double vacant = 1.0 - std::min(1.0, shown);
+  if (tree && vacant > 1e-3 && ray.hits()) {
+    octree::Octree::RayCursor cur(*tree, ray.origin, ray.dir);
+    const double a = cur.next(ray.t0).a;
+    if (a < ray.t1) e += vacant * double(tree->leaf_spread(ray.origin + ray.dir * a));
+  }
   return e * double(scene.factor(level) - 1);
 }
 

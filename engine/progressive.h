@@ -14,8 +14,10 @@
 // level 0), then by the estimate, largest first (ties by pixel index). A
 // pixel's estimate at level L is (2^L - 1) times the sum over its samples of
 // the value range of the level-0 octree leaf the sample lies in times the
-// share of the pixel the sample holds (for vp the cells it owns over K^2):
-// where the data vary and the sample shows, a coarse sample is wrong. So a
+// share of the pixel the sample holds (for vp the cells it owns over K^2),
+// plus the share the coarse ray left vacant times the range of the first
+// visible level-0 leaf on the ray (thin parts the averaging lost): where the
+// data vary and the sample shows, a coarse sample is wrong. So a
 // detailed pixel may reach level 0 before a flat one leaves the first
 // level; a level's pass is done when the last pixel reaches it. exact
 // re-renders each level whole. After each batch the anytime log gets a point

@@ -5,6 +5,8 @@ usage: harness/plots.py table1 [DIR]     DIR/table1.csv + DIR/table1/*.png -> DI
        harness/plots.py memory [DIR]     DIR/memory.csv -> DIR/memory.png
        harness/plots.py error-time [DIR] DIR/error_time.csv -> DIR/error_time.png
        harness/plots.py scaling [DIR]    DIR/scaling.csv -> DIR/scaling.png
+       harness/plots.py progressive [DIR] DIR/*/anytime.csv -> DIR/progressive.png
+                                          (DIR defaults to results/progressive)
 
 DIR defaults to results/ beside this script. Files are written to a
 temporary name first and renamed, so a failed plot leaves nothing behind.
@@ -214,12 +216,53 @@ def scaling(d):
     save(fig, os.path.join(d, "scaling.png"))
 
 
+COLOURS = {"vp": "tab:blue", "sb": "tab:orange", "sb-array": "tab:green", "exact": "tab:red"}
+
+
+def progressive(d):
+    sets = []
+    for name in sorted(os.listdir(d)):
+        f = os.path.join(d, name, "anytime.csv")
+        if os.path.isfile(f):
+            sets.append((name, os.path.join(d, name)))
+    if os.path.isfile(os.path.join(d, "anytime.csv")):
+        sets.append((os.path.basename(os.path.normpath(d)), d))
+    if not sets:
+        raise ValueError("no anytime.csv in it or in its folders")
+    fig, axes = plt.subplots(1, len(sets), figsize=(6.5 * len(sets), 4.8), squeeze=False)
+    for ax, (name, sub) in zip(axes[0], sets):
+        rows = read_csv(os.path.join(sub, "anytime.csv"))
+        runs = {}
+        for r in rows:
+            runs.setdefault((r["method"], int(r["run"])), []).append(r)
+        floor = 1e-4
+        for (m, k), pts in sorted(runs.items()):
+            xs = [float(p["elapsed_s"]) for p in pts]
+            ys = [max(float(p["rmse"]), floor) for p in pts]
+            ax.step(xs, ys, where="post", color=COLOURS.get(m, "gray"), alpha=0.9 if k == 0 else 0.25,
+                    lw=1.8 if k == 0 else 0.8, label=m if k == 0 else None)
+            ends = [(x, y) for x, y, p in zip(xs, ys, pts) if p["pass_end"] == "1"]
+            if k == 0:
+                ax.plot([e[0] for e in ends], [e[1] for e in ends], "o", ms=4, color=COLOURS.get(m, "gray"))
+        ax.set_yscale("log")
+        ax.set_xlabel("work time (s)")
+        ax.set_ylabel(f"rmse against exact level 0 (floored at {floor:g})")
+        ax.set_title(f"{name}: anytime error (dots: every pixel at the next level)")
+        ax.grid(True, which="both", alpha=0.3)
+        ax.legend()
+    fig.tight_layout()
+    save(fig, os.path.join(d, "progressive.png"))
+
+
 def main(argv):
-    commands = {"table1": table1, "memory": memory, "error-time": error_time, "scaling": scaling}
+    commands = {"table1": table1, "memory": memory, "error-time": error_time, "scaling": scaling,
+                "progressive": progressive}
     if len(argv) < 2 or argv[1] not in commands:
         print(__doc__, file=sys.stderr)
         return 2
     d = argv[2] if len(argv) > 2 else os.path.join(HERE, "..", "results")
+    if len(argv) <= 2 and argv[1] == "progressive":
+        d = os.path.join(d, "progressive")
     try:
         commands[argv[1]](d)
     except (OSError, KeyError, ValueError) as e:

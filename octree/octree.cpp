@@ -191,7 +191,6 @@ NodeRef Octree::leaf_at(const glm::dvec3& p) const {
 
 float Octree::leaf_spread(const glm::dvec3& p) const {
   const NodeRef n = leaf_at(p);
-  if (transparent(n)) return 0.0f;
   const float s = sampled_max(n) - sampled_min(n);
   return std::isfinite(s) && s > 0.0f ? s : 0.0f;
 }

@@ -71,7 +71,8 @@ class Octree {
 
   // The leaf a sample at world point p belongs to.
   NodeRef leaf_at(const glm::dvec3& p) const;
-  // The sampled range of the leaf containing p: max - min, 0 if transparent.
+  // The sampled range of the leaf containing p, max - min (0 without a
+  // finite voxel), whatever the transfer function.
   float leaf_spread(const glm::dvec3& p) const;
 
   // Region query: the nodes, at the coarsest level that keeps the answer

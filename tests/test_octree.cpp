@@ -470,7 +470,7 @@ TEST(Octree, LeafAtAndLeafSpread) {
                 [&] { return "leaf_at" + str(p) + " = " + str(got); });
         const NodeStats& s = b.at({0, want[0], want[1], want[2]});
         float spread = 0.0f;
-        if (b.visible({0, want[0], want[1], want[2]}, tfs()[1]) && s.smax >= s.smin) spread = s.smax - s.smin;
+        if (s.smax >= s.smin) spread = s.smax - s.smin;
         f.check(t.leaf_spread(p) == spread, [&] { return "leaf_spread" + str(p) + " = " + num(t.leaf_spread(p)); });
       }
     }

@@ -8,6 +8,7 @@
 
 #include <algorithm>
 #include <cmath>
+#include <random>
 
 #include <tbb/global_control.h>
 
@@ -325,4 +326,41 @@ TEST(Progressive, RefinePixelsRejectsBadInput) {
   po.batches = 0;
   auto r2 = engine::make_renderer(engine::Method::vp, *sc, at(1), plane(4));
   EXPECT_THROW(engine::run_progressive(*r2, po), std::invalid_argument);
+}
+
+TEST(Progressive, MaySelectIsFalseOnlyWhereNoSampleHasTheClasses) {
+  auto v = shells(49, {24, 20, 30});
+  engine::SceneOptions o;
+  o.termination = 0.0;
+  const auto cam = engine::Camera::ortho(v->dims(), v->spacing(), glm::dvec3(0.2, 0.3, 1.0), glm::dvec3(0, 1, 0),
+                                         26, 22, 1.3);
+  auto sc = pyramid_scene(v, cam, o, 2);
+  std::mt19937_64 rng(7);
+  std::size_t no = 0, yes = 0;
+  const auto tf = datasets::TransferFunction::sloth_default();
+  for (int trial = 0; trial < 400; ++trial) {
+    std::bitset<256> classes;
+    classes.set(static_cast<std::size_t>(rng() % static_cast<std::uint64_t>(tf.class_count())));
+    if (rng() % 3 == 0) classes.set(static_cast<std::size_t>(rng() % static_cast<std::uint64_t>(tf.class_count())));
+    const auto lo = static_cast<std::uint32_t>(rng() % 40), hi = lo + 1 + static_cast<std::uint32_t>(rng() % 40);
+    const int x = static_cast<int>(rng() % static_cast<std::uint64_t>(sc->width()));
+    const int y = static_cast<int>(rng() % static_cast<std::uint64_t>(sc->height()));
+    const bool may = sc->may_select(x, y, classes, lo, hi);
+    bool has = false;
+    for (int l = 0; l < sc->levels(); ++l) {
+      std::vector<engine::Sample> s;
+      engine::Counters c;
+      sc->walk_range(at(l), x, y, lo, hi, s, c);
+      for (const auto& smp : s) has = has || classes.test(smp.class_id);
+    }
+    if (!may) {
+      ++no;
+      EXPECT_FALSE(has) << x << "," << y << " keys " << lo << ".." << hi;
+    } else {
+      yes += has;
+    }
+  }
+  EXPECT_GT(no, 20u);   // the query does rule pixels out
+  EXPECT_GT(yes, 20u);  // and finds the ones that hold the classes
+  EXPECT_TRUE(sc->may_select(0, 0, {}, 0, 10));  // no class selected = every class
 }
