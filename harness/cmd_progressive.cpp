@@ -71,7 +71,28 @@ struct Run {
   int run;
   engine::ProgressiveResult result;
   engine::Bytes bytes;
+  std::vector<double> roi_rmse;  // per point, with a region of interest
 };
+
+// rmse over RGBA of the pixels of a region.
+double region_rmse(const std::vector<glm::vec4>& a, const std::vector<glm::vec4>& b, const engine::Region& g, int w) {
+  double s = 0.0;
+  std::size_t n = 0;
+  for (int y = g.y0; y < g.y1; ++y)
+    for (int x = g.x0; x < g.x1; ++x) {
+      const std::size_t i = static_cast<std::size_t>(y) * w + x;
+      for (int c = 0; c < 4; ++c) s += double(a[i][c] - b[i][c]) * double(a[i][c] - b[i][c]);
+      n += 4;
+    }
+  return n ? std::sqrt(s / double(n)) : 0.0;
+}
+
+// First elapsed time at which a series is at or below `e`; NaN if never.
+double time_to(const engine::ProgressiveResult& r, const std::vector<double>& series, double e) {
+  for (std::size_t i = 0; i < r.log.size() && i < series.size(); ++i)
+    if (series[i] <= e) return r.log[i].elapsed_s;
+  return std::numeric_limits<double>::quiet_NaN();
+}
 
 // First elapsed time at which the log is at or below `e`; NaN if never.
 double time_to(const engine::ProgressiveResult& r, double e) {
@@ -226,7 +247,12 @@ int cmd_progressive(Args& args) {
       st.base = top;
       auto r = engine::make_renderer(m, scene, st, ro);
       engine::ProgressiveHooks hooks;
-      hooks.error = [&](const engine::Renderer& rr) { return image_error(rr.image(), truth).rmse; };
+      std::vector<double> roi_err;
+      hooks.error = [&](const engine::Renderer& rr) {
+        const std::vector<glm::vec4> img = rr.image();
+        if (roi) roi_err.push_back(region_rmse(img, truth, *roi, w));
+        return image_error(img, truth).rmse;
+      };
       hooks.stop = [] { return interrupted(); };
       if (images && k == 0)
         hooks.pass_done = [&](const engine::Renderer& rr, int level) {
@@ -238,7 +264,7 @@ int cmd_progressive(Args& args) {
       std::fprintf(stderr, "progressive: run %d/%d %s: level %d in %.3f s (%s; ordering %.3f s), rmse %.5f, %zu points\n", k + 1, repeat,
                    std::string(engine::method_name(m)).c_str(), res.level, res.log.back().elapsed_s,
                    res.stopped_by.c_str(), res.estimate_s, res.log.back().rmse, res.log.size());
-      runs.push_back({m, k, std::move(res), r->bytes()});
+      runs.push_back({m, k, std::move(res), r->bytes(), std::move(roi_err)});
       if (runs.back().result.stopped_by == "interrupted") stopped = true;
       if (stopped) break;
     }
@@ -250,13 +276,14 @@ int cmd_progressive(Args& args) {
   csv << "# " << where << ", " << datasets::to_string(vol->dims()) << ", " << camera.describe() << ", levels 0.." << top
       << ", step " << so.step << ", termination " << so.termination << ", K " << pc.rate << "\n";
   if (stopped) csv << "# interrupted by " << interrupt_name() << "; runs not listed were not run\n";
-  csv << "method,run,point,elapsed_s,samples,rmse,level,refined_pixels,pass_end\n";
+  if (roi) csv << "# roi_rmse: rmse over the region of interest " << roi->x0 << "," << roi->y0 << "," << roi->x1 << "," << roi->y1 << "\n";
+  csv << "method,run,point,elapsed_s,samples,rmse,level,refined_pixels,pass_end,roi_rmse\n";
   for (const Run& r : runs)
     for (std::size_t i = 0; i < r.result.log.size(); ++i) {
       const auto& p = r.result.log[i];
       csv << engine::method_name(r.method) << "," << r.run << "," << i << "," << format_number(p.elapsed_s, 6) << ","
           << p.samples << "," << format_number(p.rmse, 6) << "," << p.level << "," << p.refined << ","
-          << (p.pass_end ? 1 : 0) << "\n";
+          << (p.pass_end ? 1 : 0) << "," << (i < r.roi_rmse.size() ? format_number(r.roi_rmse[i], 6) : std::string()) << "\n";
     }
   datasets::write_file_atomically((fs::path(out) / "anytime.csv").string(), [&](std::ostream& o) { o << csv.str(); });
 
@@ -318,6 +345,38 @@ int cmd_progressive(Args& args) {
       md << "| " << engine::method_name(m) << " | ";
       for (double e : levels_e) md << fmt(med_time(m, e) / med_time(engine::Method::vp, e), 3) << " | ";
       md << fmt(med_time(m, -1) / med_time(engine::Method::vp, -1), 3) << " |\n";
+    }
+  }
+  if (roi) {
+    double first_roi = 0.0;
+    for (const Run& r : runs)
+      if (!r.roi_rmse.empty()) first_roi = std::max(first_roi, r.roi_rmse.front());
+    md << "\n## Region of interest " << roi->x0 << "," << roi->y0 << "," << roi->x1 << "," << roi->y1
+       << "\n\nrmse over the region's pixels only; vp and sb refine them first, exact renders whole levels. "
+       << "Median time (s) until the region's error is at or below each level, and until it is final (within 1e-9 "
+       << "of the run's last value: the region at level 0).\n\n| method | its first rmse | ";
+    std::vector<double> roi_levels;
+    for (double f : {0.5, 0.25, 0.125, 0.0625}) roi_levels.push_back(first_roi * f);
+    for (double e : roi_levels) md << "<= " << format_number(e, 3) << " | ";
+    md << "final | final rmse |\n|---|---|";
+    for (std::size_t i = 0; i <= roi_levels.size() + 1; ++i) md << "---|";
+    md << "\n";
+    for (engine::Method m : methods) {
+      if (!by.count(m)) continue;
+      std::vector<double> f0, fin, fin_e;
+      for (const Run* r : by[m]) {
+        f0.push_back(r->roi_rmse.front());
+        fin_e.push_back(r->roi_rmse.back());
+        fin.push_back(time_to(r->result, r->roi_rmse, r->roi_rmse.back() + 1e-9));
+      }
+      md << "| " << engine::method_name(m) << " | " << fmt(median(f0)) << " | ";
+      for (double e : roi_levels) {
+        std::vector<double> t;
+        for (const Run* r : by[m]) t.push_back(time_to(r->result, r->roi_rmse, e));
+        const bool all = std::all_of(t.begin(), t.end(), [](double x) { return std::isfinite(x); });
+        md << (all ? fmt(median(t)) : std::string("never")) << " | ";
+      }
+      md << fmt(median(fin)) << " | " << fmt(median(fin_e)) << " |\n";
     }
   }
   md << "\n## Bytes held, by structure\n\n| structure | bytes |\n|---|---|\n";
