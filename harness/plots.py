@@ -242,12 +242,15 @@ def progressive(d):
             ax.step(xs, ys, where="post", color=COLOURS.get(m, "gray"), alpha=0.9 if k == 0 else 0.25,
                     lw=1.8 if k == 0 else 0.8, label=m if k == 0 else None)
             ends = [(x, y) for x, y, p in zip(xs, ys, pts) if p["pass_end"] == "1"]
+            if k == 0 and pts[0].get("roi_rmse"):
+                ax.step(xs, [max(float(p["roi_rmse"]), floor) for p in pts], where="post", ls="--",
+                        color=COLOURS.get(m, "gray"), lw=1.4, label=f"{m}, region of interest")
             if k == 0:
                 ax.plot([e[0] for e in ends], [e[1] for e in ends], "o", ms=4, color=COLOURS.get(m, "gray"))
         ax.set_yscale("log")
         ax.set_xlabel("work time (s)")
         ax.set_ylabel(f"rmse against exact level 0 (floored at {floor:g})")
-        ax.set_title(f"{name}: anytime error (dots: every pixel at the next level)")
+        ax.set_title(f"{name}: anytime error, run 0 bold\n(dots: every pixel at the next level)")
         ax.grid(True, which="both", alpha=0.3)
         ax.legend()
     fig.tight_layout()
