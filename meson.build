@@ -38,6 +38,15 @@ gtest_dep = dependency('gtest', main : true, required : get_option('tests'))
 bench_dep = dependency('benchmark', required : get_option('bench'))
 # ---------------------------------------------------------------------------
 
+# Fuzzing: every library is built with libFuzzer's coverage hooks, each
+# target in tests/fuzz links its main (tests/fuzz/run sets this up).
+if get_option('fuzz').enabled()
+  if cxx.get_id() != 'clang'
+    error('-Dfuzz=enabled needs clang (CXX=clang++ meson setup ...); see tests/fuzz/run')
+  endif
+  add_project_arguments('-fsanitize=fuzzer-no-link', language : 'cpp')
+endif
+
 top_inc = include_directories('.')
 
 subdir('datasets')
@@ -47,6 +56,9 @@ subdir('harness')
 if get_option('tests').allowed() and gtest_dep.found()
   subdir('tests')
 endif
+if get_option('fuzz').enabled()
+  subdir('tests/fuzz')
+endif
 
 summary({
   'tests' : gtest_dep.found(),
@@ -54,5 +66,6 @@ summary({
   'OpenVDB' : openvdb_lib.found(),
   'OpenImageIO' : oiio_dep.version(),
   'Ceres' : ceres_lib.found(),
+  'fuzz targets' : get_option('fuzz').enabled(),
   'TBB' : tbb_dep.version(),
 }, section : 'vplane')

@@ -3,6 +3,7 @@ datasets_sources = files(
   'phantom.cpp',
   'volume_io.cpp',
   'transfer_function.cpp',
+  'memory_limit.cpp',
 )
 datasets_lib = static_library('vplane_datasets', datasets_sources,
   include_directories : top_inc,

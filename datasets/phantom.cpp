@@ -16,6 +16,7 @@
 
 #include "datasets/error.h"
 #include "datasets/materials.h"
+#include "datasets/memory_limit.h"
 
 namespace vplane::datasets {
 namespace {
@@ -597,7 +598,13 @@ Phantom make_phantom(const PhantomOptions& o) {
   const float lung = nominal(Material::lung);
   const Dims cube{32, 32, 32};
   switch (o.kind) {
-    case PhantomKind::sloth: return make_sloth(o);
+    case PhantomKind::sloth: {
+      // 128 x 197 x 128 voxels at scale 1: floats, plus a byte each for the labels.
+      const double n = 128.0 * 197.0 * 128.0 * o.scale * o.scale * o.scale;
+      check_allocation(n * (sizeof(float) + (o.labels ? 1.0 : 0.0)), "phantom",
+                       "the sloth at scale " + std::to_string(o.scale));
+      return make_sloth(o);
+    }
     case PhantomKind::empty:
       return make_stress(o, cube, "air everywhere",
                          [=](std::int64_t, std::int64_t, std::int64_t) { return air; });

@@ -113,6 +113,12 @@ enum class VolumeFormat { vdb, raw };
 // .vdb -> vdb; .raw or .json -> raw; anything else: InputError(path, ...).
 VolumeFormat volume_format(const std::string& path);
 
+// The checks a read makes before it reads the data: for a raw pair the
+// sidecar, the file size it implies and the memory limit; nothing for .vdb
+// (its header is read in the read itself). For a progress line that should
+// come only once the input is known to be readable.
+void precheck_volume(const std::string& path);
+
 // read_vdb or read_raw by extension; `grid_name` is used for .vdb only.
 Volume read_volume(const std::string& path, const ReadOptions& options = {},
                    const std::string& grid_name = "density");

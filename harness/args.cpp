@@ -7,6 +7,7 @@
 #include <cstdlib>
 
 #include "datasets/error.h"
+#include "datasets/memory_limit.h"
 
 namespace vplane::harness {
 
@@ -15,10 +16,14 @@ using datasets::InputError;
 Args::Args(std::string command, std::vector<std::string> argv)
     : command_(std::move(command)), argv_(std::move(argv)) {}
 
-void Args::accept(const std::vector<std::string>& valued, const std::vector<std::string>& flags) {
+void Args::accept(const std::vector<std::string>& valued_in, const std::vector<std::string>& flags) {
   auto is = [](const std::vector<std::string>& v, const std::string& s) {
     return std::find(v.begin(), v.end(), s) != v.end();
   };
+  // Every command takes --max-memory: the limit each big allocation is
+  // checked against before it is made (datasets/memory_limit.h).
+  std::vector<std::string> valued = valued_in;
+  valued.push_back("max-memory");
   for (std::size_t i = 0; i < argv_.size(); ++i) {
     const std::string& a = argv_[i];
     if (a == "--help" || a == "-h") {
@@ -49,6 +54,7 @@ void Args::accept(const std::vector<std::string>& valued, const std::vector<std:
       positional_.push_back(a);
     }
   }
+  if (auto m = get("max-memory")) datasets::set_memory_limit(datasets::parse_bytes(*m, command_));
 }
 
 bool Args::flag(const std::string& name) const { return flags_.count(name) > 0; }

@@ -74,6 +74,7 @@ int cmd_compress(Args& args) {
   const auto out_format = datasets::volume_format(out);
   datasets::check_output_directory(out);
 
+  datasets::precheck_volume(in);
   const auto start = Clock::now();
   std::error_code ec;
   const auto bytes = std::filesystem::file_size(

@@ -73,6 +73,7 @@ int cmd_info(Args& args) {
   const datasets::TransferFunction tf =
       tf_path ? datasets::TransferFunction::load(*tf_path) : datasets::TransferFunction::sloth_default();
 
+  datasets::precheck_volume(file);
   std::error_code ec;
   const auto data_file = format == datasets::VolumeFormat::raw ? datasets::raw_path(file) : file;
   const auto bytes = std::filesystem::file_size(data_file, ec);

@@ -7,6 +7,7 @@
 #include <stdexcept>
 
 #include "datasets/error.h"
+#include "datasets/memory_limit.h"
 
 namespace vplane::harness {
 
@@ -83,11 +84,8 @@ void check_memory(const engine::Scene& scene, engine::Method method, const engin
       need += pixels * (8.0 + 8.0 + 48.0 * (sb_samples == engine::Keep::all ? depth : 1.0));
       break;
   }
-  const double phys = double(sysconf(_SC_PHYS_PAGES)) * double(sysconf(_SC_PAGESIZE));
-  if (phys > 0 && need > phys)
-    throw datasets::InputError(where, std::string(engine::method_name(method)) + " at " + std::to_string(scene.width()) +
-                                          "x" + std::to_string(scene.height()) + " could need " + human_bytes(need) +
-                                          ", more than this machine's " + human_bytes(phys));
+  datasets::check_allocation(need, where, std::string(engine::method_name(method)) + " at " +
+                                             std::to_string(scene.width()) + "x" + std::to_string(scene.height()));
 }
 
 std::size_t peak_rss_bytes() {

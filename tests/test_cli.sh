@@ -48,9 +48,12 @@ expect_stdout() {
   fi
 }
 
-# bad NAME MUST_NAME ARGS...: the command fails (exit 1..127) with exactly
-# one line on stderr containing MUST_NAME (if not empty), and the working
-# directory is unchanged afterwards (no output, no temporary file).
+# bad NAME MUST_NAME ARGS...: the command fails with the exit status of its
+# error class (2: bad input, a file, a flag, a protocol field or a resource
+# refused before allocating; set expect_rc=1 for a failure while running)
+# and exactly one line on stderr containing MUST_NAME (if not empty), and the
+# working directory is unchanged afterwards (no output, no temporary file).
+# VPLANE_BAD_INPUT_LOG=FILE appends "name, exit, error line" for each case.
 bad() {
   local name=$1 must=$2
   shift 2
@@ -69,7 +72,11 @@ bad() {
   elif [ $rc -ge 128 ]; then
     fail "$name: crashed (exit $rc)"
     ok=0
+  elif [ $rc -ne "${expect_rc:-2}" ]; then
+    fail "$name: exit $rc, expected ${expect_rc:-2} ($( [ "${expect_rc:-2}" = 2 ] && echo 'bad input' || echo 'failure'))"
+    ok=0
   fi
+  [ -n "${VPLANE_BAD_INPUT_LOG:-}" ] && printf '%s\t%s\t%s\n' "$name" "$rc" "$(head -1 "$err")" >>"$VPLANE_BAD_INPUT_LOG"
   if [ "$lines" -ne 1 ]; then
     fail "$name: $lines lines on stderr, expected 1: $(head -c 300 "$err")"
     ok=0
@@ -224,7 +231,7 @@ bad "render bad --step" "--step" render sloth.vdb --step 0 --out bad.png
 bad "render negative --step" "--step" render sloth.vdb --step -1 --out bad.png
 bad "render rate 1" "--rate" render sloth.vdb --method vp --rate 1 --out bad.png
 bad "render zero size" "--size" render sloth.vdb --camera persp --size 0x10 --out bad.png
-bad "render huge size" "more than this machine" render sloth.vdb --camera persp --size 65535x65535 --method vp --out bad.png
+bad "render huge size" "more than the memory limit" render sloth.vdb --camera persp --size 65535x65535 --method vp --out bad.png
 bad "render size on ortho-z" "--size" render sloth.vdb --size 10x10 --out bad.png
 bad "render bad camera" "--camera" render sloth.vdb --camera fisheye --out bad.png
 bad "render bad view" "--view" render sloth.vdb --camera ortho --view 1,0 --out bad.png
@@ -269,7 +276,7 @@ bad_protocol "protocol rate 65" "rate" '{"volume": "sloth.vdb", "rate": 65, "met
 bad_protocol "protocol rate 1" "rate" '{"volume": "sloth.vdb", "rate": 1, "methods": ["vp"], '"$steps"'}'
 bad_protocol "protocol step 0" "step" '{"volume": "sloth.vdb", "step": 0, "methods": ["vp"], '"$steps"'}'
 bad_protocol "protocol zero size" "size" '{"volume": "sloth.vdb", "camera": {"type": "persp", "size": [0, 10]}, "methods": ["vp"], '"$steps"'}'
-bad_protocol "protocol huge size" "more than this machine" '{"volume": "sloth.vdb", "camera": {"type": "persp", "size": [65535, 65535]}, "methods": ["vp"], '"$steps"'}'
+bad_protocol "protocol huge size" "more than the memory limit" '{"volume": "sloth.vdb", "camera": {"type": "persp", "size": [65535, 65535]}, "methods": ["vp"], '"$steps"'}'
 bad_protocol "protocol missing volume" "missing.vdb" '{"volume": "missing.vdb", "methods": ["vp"], '"$steps"'}'
 echo "not a volume" >junk.vdb
 bad_protocol "protocol unreadable volume" "junk.vdb" '{"volume": "junk.vdb", "methods": ["vp"], '"$steps"'}'
@@ -343,10 +350,31 @@ bad "scaling bad scale" "--scales" scaling --scales 0 --out .
 bad "scaling bad rates" "--rates" scaling --rates 1 --out .
 bad "scaling missing directory" "no/dir" scaling --out no/dir
 
+# A damaged .vdb whose length field makes OpenVDB's reader allocate a huge
+# string (found by fuzzing): read in a child process, one error line.
+bad "vdb damaged length field" "damaged_length.vdb" info "$data/damaged_length.vdb"
+
+# Resource limits: --max-memory on every command, volumes of 2^31 voxels and
+# more refused by size or by memory before anything is allocated (a 2 GiB
+# sparse file stands for a 2048^3/4 u8 volume).
+bad "max-memory volume" "--max-memory" render sloth.vdb --max-memory 1M --out bad.png
+bad "max-memory syntax" "--max-memory" info sloth.vdb --max-memory 12X
+bad "max-memory zero" "--max-memory" info sloth.vdb --max-memory 0
+bad "max-memory plane" "more than the memory limit" render sloth.vdb --method vp --rate 64 --max-memory 100M --out bad.png
+bad "max-memory phantom" "--max-memory" phantom --kind sloth --scale 4 --max-memory 64M --out bad.vdb
+printf '{"dims": [2048, 1024, 1024], "type": "u8", "endian": "little", "spacing": [1, 1, 1]}' >big.raw.json
+: >big.raw
+bad "2^31 voxels, short file" "2147483648" info big.raw
+truncate -s 2147483648 big.raw
+bad "2^31 voxels over the limit" "8.0 GiB" info big.raw --max-memory 1G
+printf '{"dims": [4096, 4096, 4096], "type": "u8", "endian": "little", "spacing": [1, 1, 1]}' >big.raw.json
+bad "2^36 voxels" "2^34" info big.raw
+rm -f big.raw big.raw.json
+
 # progressive: three methods side by side on the sloth, stop conditions,
 # and bad input.
 ok "progressive" progressive sloth.vdb --method vp,sb,exact --levels 2 --batches 4 --roi 40,60,80,120 --out pg 2>/dev/null
-if grep -q '^method,run,point,elapsed_s,samples,rmse,level,refined_pixels,pass_end$' pg/anytime.csv &&
+if grep -q '^method,run,point,elapsed_s,samples,rmse,level,refined_pixels,pass_end,roi_rmse$' pg/anytime.csv &&
   grep -q '^# commit: ' pg/anytime.csv && [ "$(grep -c '^vp,0,' pg/anytime.csv)" -ge 5 ] &&
   [ "$(grep -c '^exact,0,' pg/anytime.csv)" -eq 3 ] && grep -q '^| vp |' pg/anytime.md &&
   grep -q 'octrees of levels 0..2' pg/anytime.md; then
