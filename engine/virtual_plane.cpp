@@ -70,7 +70,6 @@ struct PixelBase {
 
 // ---- compact layout: 2 bytes a cell -------------------------------------
 struct CompactLayout {
-  static constexpr Layout kind = Layout::compact;
   struct Pixel : PixelBase {
     std::vector<std::uint16_t> cells;        // owner slot, no_slot = vacant
     std::vector<std::uint32_t> slot_sample;  // slot -> sample index
@@ -138,7 +137,6 @@ struct CompactLayout {
 
 // ---- faithful layout: the paper's Virtual_cell ----------------------------
 struct FaithfulLayout {
-  static constexpr Layout kind = Layout::faithful;
   struct Pixel : PixelBase {
     std::vector<VirtualCell> cells;
     int headx = -1, heady = -1;  // first cell of the first owner

@@ -18,7 +18,7 @@ test_modules = {
 test_env = environment()
 test_env.set('VPLANE_SOURCE_ROOT', meson.project_source_root())
 test_env.set('LSAN_OPTIONS', 'suppressions=' + meson.current_source_dir() / 'lsan.supp')
-test_env.set('UBSAN_OPTIONS', 'print_stacktrace=1:halt_on_error=1')
+test_env.set('UBSAN_OPTIONS', 'print_stacktrace=1:halt_on_error=1:suppressions=' + meson.current_source_dir() / 'ubsan.supp')
 test_env.set('ASAN_OPTIONS', 'detect_leaks=1:abort_on_error=0')
 
 foreach name, t : test_modules

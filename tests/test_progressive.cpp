@@ -169,8 +169,12 @@ TEST(Progressive, RegionOfInterestFirstThenLargestEstimates) {
       for (int x = 0; x < W; ++x) {
         const int l = sc->pixel_level(r->state(), x, y);
         const bool in = roi.contains(x, y, W);
-        if (points == 2) EXPECT_EQ(l, in ? 1 : 2) << x << "," << y;  // the region, one level finer
-        if (points == 3) EXPECT_EQ(l, in ? 0 : 2) << x << "," << y;  // the region at level 0
+        if (points == 2) {
+          EXPECT_EQ(l, in ? 1 : 2) << x << "," << y;  // the region, one level finer
+        }
+        if (points == 3) {
+          EXPECT_EQ(l, in ? 0 : 2) << x << "," << y;  // the region at level 0
+        }
       }
     if (points == 3) {
       // The estimates the next batch is chosen by.
@@ -178,7 +182,9 @@ TEST(Progressive, RegionOfInterestFirstThenLargestEstimates) {
         for (int x = 0; x < W; ++x) {
           const double e = engine::pixel_estimate(*r, x, y, cs);
           est[static_cast<std::size_t>(y * W + x)] = e;
-          if (roi.contains(x, y, W)) EXPECT_EQ(e, 0.0);  // level 0: nothing left to gain
+          if (roi.contains(x, y, W)) {
+            EXPECT_EQ(e, 0.0);  // level 0: nothing left to gain
+          }
           positive += e > 0.0;
         }
     }
@@ -290,24 +296,30 @@ TEST(Progressive, TransferFunctionChangeShowsOnTheNextRender) {
   }
 }
 
-TEST(Progressive, ImagesAndCountersDoNotDependOnThreads) {
+TEST(Progressive, ImagesAndCountersDoNotDependOnThreadsOrRuns) {
   auto v = shells(47, {30, 26, 40});
   engine::SceneOptions o;
   o.termination = 0.02;
   auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
-  std::vector<glm::vec4> img[2];
-  std::uint64_t samples[2], cells[2];
-  for (int t : {1, 2}) {
-    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(t));
+  // 1 thread, 2 threads, and 2 threads again (run to run).
+  std::vector<glm::vec4> img[3];
+  std::uint64_t samples[3], cells[3];
+  std::size_t points[3];
+  for (int k = 0; k < 3; ++k) {
+    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(k == 0 ? 1 : 2));
     auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(8));
     const auto res = engine::run_progressive(*r, {});
-    img[t - 1] = r->image();
-    samples[t - 1] = res.counters.samples;
-    cells[t - 1] = res.counters.cells_written;
+    img[k] = r->image();
+    samples[k] = res.counters.samples;
+    cells[k] = res.counters.cells_written;
+    points[k] = res.log.size();
   }
-  EXPECT_EQ(img[0], img[1]);
-  EXPECT_EQ(samples[0], samples[1]);
-  EXPECT_EQ(cells[0], cells[1]);
+  for (int k = 1; k < 3; ++k) {
+    EXPECT_EQ(img[0], img[k]);
+    EXPECT_EQ(samples[0], samples[k]);
+    EXPECT_EQ(cells[0], cells[k]);
+    EXPECT_EQ(points[0], points[k]);
+  }
 }
 
 TEST(Progressive, RefinePixelsRejectsBadInput) {
