@@ -22,13 +22,6 @@
 #include <openvdb/io/Stream.h>
 #include <openvdb/tools/Dense.h>
 
-#include <poll.h>
-#include <signal.h>
-#include <sys/resource.h>
-#include <sys/wait.h>
-#include <unistd.h>
-
-#include <chrono>
 
 #include "datasets/atomic_file.h"
 #include "datasets/error.h"
@@ -381,11 +374,7 @@ std::vector<std::string> vdb_grid_names(const std::string& path) {
   return names;
 }
 
-namespace {
-
-// The read itself, in this process. `serial`: no TBB (a forked child).
-Volume read_vdb_here(const std::string& path, const std::string& grid_name, const ReadOptions& options,
-                     bool serial) {
+Volume read_vdb(const std::string& path, const std::string& grid_name, const ReadOptions& options) {
   const auto grids = read_vdb_grids(path);
   openvdb::GridBase::Ptr base;
   std::string list;
@@ -430,182 +419,9 @@ Volume read_vdb_here(const std::string& path, const std::string& grid_name, cons
   // Dense<LayoutXYZ> has x fastest, the same layout as Grid<T>, so the grid
   // is copied straight into the volume's storage (active and inactive values).
   openvdb::tools::Dense<float, openvdb::tools::LayoutXYZ> dense(box, v.data().data());
-  openvdb::tools::copyToDense(*grid, dense, serial);
+  openvdb::tools::copyToDense(*grid, dense);
   apply_nonfinite(path, v, options);
   return v;
-}
-
-// Reading .vdb files in a child process. OpenVDB's reader trusts the file:
-// fuzzing found damaged files that make it allocate gigabytes from a length
-// field (io::GridDescriptor::read), spin, or crash. A forked child does the
-// read under a memory limit and a time limit and sends the dense volume back
-// through a pipe; whatever happens to it, the parent reports one error. Only
-// a single-threaded process forks (a fork copies no other thread, and a
-// lock another thread held would stay locked in the child); otherwise, and
-// with VPLANE_VDB_IN_PROCESS=1, the read happens here.
-bool single_threaded() {
-  std::error_code ec;
-  std::size_t n = 0;
-  for (auto it = fs::directory_iterator("/proc/self/task", ec); !ec && it != fs::directory_iterator(); it.increment(ec))
-    ++n;
-  return !ec && n == 1;
-}
-
-bool write_all(int fd, const void* data, std::size_t n) {
-  const char* p = static_cast<const char*>(data);
-  while (n > 0) {
-    const ssize_t k = ::write(fd, p, n);
-    if (k < 0 && errno == EINTR) continue;
-    if (k <= 0) return false;
-    p += k;
-    n -= static_cast<std::size_t>(k);
-  }
-  return true;
-}
-
-// Reads n bytes unless the deadline passes or the writer goes away.
-bool read_all(int fd, void* data, std::size_t n, std::chrono::steady_clock::time_point deadline) {
-  char* p = static_cast<char*>(data);
-  while (n > 0) {
-    const auto left = std::chrono::duration_cast<std::chrono::milliseconds>(deadline - std::chrono::steady_clock::now());
-    if (left.count() <= 0) return false;
-    pollfd pf{fd, POLLIN, 0};
-    const int r = ::poll(&pf, 1, static_cast<int>(std::min<long long>(left.count(), 1000)));
-    if (r < 0 && errno == EINTR) continue;
-    if (r <= 0) continue;
-    const ssize_t k = ::read(fd, p, n);
-    if (k < 0 && errno == EINTR) continue;
-    if (k <= 0) return false;
-    p += k;
-    n -= static_cast<std::size_t>(k);
-  }
-  return true;
-}
-
-struct ChildHeader {
-  std::int32_t ok;  // 1: a volume follows; 0: an error message follows
-  std::int64_t dims[3];
-  double spacing[3];
-  std::uint64_t message;  // bytes of the message
-};
-
-#if defined(__SANITIZE_ADDRESS__)
-constexpr bool address_sanitizer = true;
-#elif defined(__has_feature)
-#if __has_feature(address_sanitizer)
-constexpr bool address_sanitizer = true;
-#else
-constexpr bool address_sanitizer = false;
-#endif
-#else
-constexpr bool address_sanitizer = false;
-#endif
-
-[[noreturn]] void child_read(int fd, const std::string& path, const std::string& grid_name, const ReadOptions& options) {
-  // The child may use the memory limit and a bit (OpenVDB's own tree); not
-  // under AddressSanitizer, which reserves terabytes of address space.
-  if (!address_sanitizer) {
-    const double cap = double(memory_limit()) * 1.25 + 512.0 * 1024 * 1024;
-    rlimit r{static_cast<rlim_t>(cap), static_cast<rlim_t>(cap)};
-    setrlimit(RLIMIT_AS, &r);
-  }
-  ChildHeader h{};
-  std::string message;
-  std::vector<float> data;
-  try {
-    Volume v = read_vdb_here(path, grid_name, options, /*serial=*/true);
-    h.ok = 1;
-    h.dims[0] = v.dims().x;
-    h.dims[1] = v.dims().y;
-    h.dims[2] = v.dims().z;
-    for (int a = 0; a < 3; ++a) h.spacing[a] = v.spacing()[a];
-    data.swap(v.data());
-  } catch (const InputError& e) {
-    message = e.what();
-  } catch (const std::bad_alloc&) {
-    message = path + ": not a readable OpenVDB file (OpenVDB's reader ran out of memory on it)";
-  } catch (const std::exception& e) {
-    message = path + ": not a readable OpenVDB file (" + e.what() + ")";
-  }
-  h.message = message.size();
-  bool ok = write_all(fd, &h, sizeof h);
-  if (ok && h.ok) ok = write_all(fd, data.data(), data.size() * sizeof(float));
-  if (ok && !h.ok) ok = write_all(fd, message.data(), message.size());
-  ::_exit(ok ? 0 : 3);
-}
-
-// InputError's text is "where: problem"; the child sends the whole text.
-[[noreturn]] void rethrow_child_message(const std::string& path, const std::string& text) {
-  const std::string prefix = path + ": ";
-  throw InputError(path, text.rfind(prefix, 0) == 0 ? text.substr(prefix.size()) : text);
-}
-
-}  // namespace
-
-Volume read_vdb(const std::string& path, const std::string& grid_name, const ReadOptions& options) {
-  const char* in_process = std::getenv("VPLANE_VDB_IN_PROCESS");
-  if ((in_process && std::string(in_process) == "1") || !single_threaded())
-    return read_vdb_here(path, grid_name, options, false);
-  check_readable(path);
-  init_openvdb();  // once, here: not again in every child (it starts no thread)
-  if (!single_threaded()) return read_vdb_here(path, grid_name, options, false);
-  int fds[2];
-  if (::pipe(fds) != 0) return read_vdb_here(path, grid_name, options, false);
-  const pid_t pid = ::fork();
-  if (pid < 0) {
-    ::close(fds[0]);
-    ::close(fds[1]);
-    return read_vdb_here(path, grid_name, options, false);
-  }
-  if (pid == 0) {
-    ::close(fds[0]);
-    child_read(fds[1], path, grid_name, options);
-  }
-  ::close(fds[1]);
-  // A minute, plus a second for every 20 MB of file.
-  std::error_code ec;
-  const auto size = fs::file_size(path, ec);
-  const auto limit_s = 60.0 + (ec ? 0.0 : double(size) / 20e6);
-  const auto deadline = std::chrono::steady_clock::now() + std::chrono::milliseconds(static_cast<long long>(limit_s * 1000));
-  ChildHeader h{};
-  Volume v;
-  std::string message;
-  bool got = read_all(fds[0], &h, sizeof h, deadline);
-  std::string failure;
-  if (got && h.ok == 1) {
-    const Dims d{h.dims[0], h.dims[1], h.dims[2]};
-    try {
-      check_dims(path, d, "dense box");
-      check_allocation(double(d.count()) * sizeof(float), path, "the dense volume " + to_string(d));
-      v = Volume(d, 0.0f, glm::dvec3(h.spacing[0], h.spacing[1], h.spacing[2]));
-    } catch (...) {
-      ::kill(pid, SIGKILL);
-      ::close(fds[0]);
-      ::waitpid(pid, nullptr, 0);
-      throw;
-    }
-    got = read_all(fds[0], v.data().data(), v.data().size() * sizeof(float), deadline);
-  } else if (got && h.ok == 0 && h.message < (1u << 20)) {
-    message.resize(h.message);
-    got = read_all(fds[0], message.data(), message.size(), deadline);
-  } else {
-    got = false;
-  }
-  const bool late = std::chrono::steady_clock::now() >= deadline;
-  if (!got) ::kill(pid, SIGKILL);
-  ::close(fds[0]);
-  int status = 0;
-  while (::waitpid(pid, &status, 0) < 0 && errno == EINTR) {
-  }
-  if (got && h.ok == 1) return v;
-  if (got && h.ok == 0) rethrow_child_message(path, message);
-  if (WIFSIGNALED(status) && !late)
-    throw InputError(path, "not a readable OpenVDB file (OpenVDB's reader crashed on it: signal " +
-                               std::to_string(WTERMSIG(status)) + "; the file is damaged)");
-  if (late)
-    throw InputError(path, "not a readable OpenVDB file (OpenVDB's reader took more than " +
-                               std::to_string(static_cast<int>(limit_s)) + " s on it; the file is damaged)");
-  throw InputError(path, "not a readable OpenVDB file (OpenVDB's reader failed on it; the file is damaged)");
 }
 
 void write_vdb(const std::string& path, const Volume& volume, const std::string& grid_name,

@@ -103,6 +103,13 @@ class Renderer {
   // A refinement of the whole image and depth to `level` (what a pixel in
   // refine_pixels goes through).
   Refinement whole(int level) const;
+  // For renderers that refine pixel by pixel: records the refinement (or
+  // the new pixel levels) in the state and calls
+  // f(x, y, state before, refinement, counters) for each pixel concerned.
+  template <class F>
+  void refine_region(const Refinement& r, Counters& counters, F&& f);
+  template <class F>
+  void refine_listed(std::span<const std::uint32_t> pixels, int level, Counters& counters, F&& f);
 
   const Scene& scene_;
   SceneState state_;

@@ -35,4 +35,20 @@ void for_pixel_list(std::span<const std::uint32_t> pixels, int width, Counters& 
   local.combine_each([&](const Counters& c) { total += c; });
 }
 
+template <class F>
+void Renderer::refine_region(const Refinement& r, Counters& counters, F&& f) {
+  const SceneState before = state_;
+  state_.refinements.push_back(r);
+  for_pixels(r.region.x0, r.region.y0, r.region.x1, r.region.y1, counters,
+             [&](int x, int y, Counters& c) { f(x, y, before, r, c); });
+}
+
+template <class F>
+void Renderer::refine_listed(std::span<const std::uint32_t> pixels, int level, Counters& counters, F&& f) {
+  const SceneState before = state_;
+  const std::vector<std::uint32_t> changed = lower_pixel_levels(pixels, level);
+  const Refinement r = whole(level);
+  for_pixel_list(changed, scene_.width(), counters, [&](int x, int y, Counters& c) { f(x, y, before, r, c); });
+}
+
 }  // namespace vplane::engine

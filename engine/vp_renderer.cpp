@@ -61,19 +61,12 @@ class VpRenderer final : public Renderer {
   void refine(const Refinement& r, Counters& counters) override {
     check(r);
     if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
-    const SceneState before = state_;
-    state_.refinements.push_back(r);
-    for_pixels(r.region.x0, r.region.y0, r.region.x1, r.region.y1, counters,
-               [&](int x, int y, Counters& c) { refine_pixel(x, y, before, r, c); });
+    refine_region(r, counters, [&](auto&&... a) { refine_pixel(a...); });
   }
 
   void refine_pixels(std::span<const std::uint32_t> pixels, int level, Counters& counters) override {
     if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
-    const SceneState before = state_;
-    const std::vector<std::uint32_t> changed = lower_pixel_levels(pixels, level);
-    const Refinement r = whole(level);
-    for_pixel_list(changed, config_.width, counters,
-                   [&](int x, int y, Counters& c) { refine_pixel(x, y, before, r, c); });
+    refine_listed(pixels, level, counters, [&](auto&&... a) { refine_pixel(a...); });
   }
 
   bool contributions(int x, int y, std::vector<Contribution>& out) const override {

@@ -351,7 +351,7 @@ bad "scaling bad rates" "--rates" scaling --rates 1 --out .
 bad "scaling missing directory" "no/dir" scaling --out no/dir
 
 # A damaged .vdb whose length field makes OpenVDB's reader allocate a huge
-# string (found by fuzzing): read in a child process, one error line.
+# string (found by fuzzing): one error line, no crash.
 bad "vdb damaged length field" "damaged_length.vdb" info "$data/damaged_length.vdb"
 
 # Resource limits: --max-memory on every command, volumes of 2^31 voxels and

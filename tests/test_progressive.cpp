@@ -27,7 +27,7 @@ std::unique_ptr<engine::Scene> pyramid_scene(std::shared_ptr<datasets::Volume> v
                                              datasets::TransferFunction tf = datasets::TransferFunction::sloth_default()) {
   const octree::Pyramid p(v, top);
   std::vector<engine::LevelSpec> levels;
-  for (int l = 0; l <= top; ++l) levels.push_back({p.level(l), 1 << l, "L" + std::to_string(l)});
+  for (int l = 0; l <= top; ++l) levels.push_back({p.level(l), 1 << l, std::string("L").append(std::to_string(l))});
   return std::make_unique<engine::Scene>(cam, std::move(levels), std::move(tf), o);
 }
 

@@ -1,5 +1,8 @@
 // Fuzz target: the .vdb loader (datasets::read_vdb through read_volume) on
-// arbitrary bytes. Bad files must give an InputError, never a crash.
+// arbitrary bytes. Bad files must give an InputError, never a crash. Not in
+// the default run of tests/fuzz/run: OpenVDB's reader allocates from damaged
+// length fields, which AddressSanitizer reports as fatal (a release build
+// turns them into std::bad_alloc and an error line).
 #include <cstdint>
 #include <exception>
 #include <stdexcept>
