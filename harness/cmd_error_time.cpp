@@ -40,12 +40,6 @@ struct Row {
 
 std::string fmt(double v) { return format_number(v); }
 
-double median(std::vector<double> v) {
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
 // Renders `runs` times from scratch; the median seconds, the counters and
 // the image of the last run.
 Row measure(engine::Method m, const engine::Scene& scene, const engine::SceneState& st, const engine::RendererOptions& ro,

@@ -59,13 +59,6 @@ engine::Region parse_roi(const std::string& text, int w, int h, const std::strin
   return {v[0], v[1], v[2], v[3], nullptr};
 }
 
-double median(std::vector<double> v) {
-  if (v.empty()) return std::numeric_limits<double>::quiet_NaN();
-  std::sort(v.begin(), v.end());
-  const std::size_t n = v.size();
-  return n % 2 ? v[n / 2] : 0.5 * (v[n / 2 - 1] + v[n / 2]);
-}
-
 struct Run {
   engine::Method method;
   int run;

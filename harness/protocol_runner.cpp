@@ -69,13 +69,7 @@ long long count_outside_bound(const engine::Scene& scene, const engine::SceneSta
 
 }  // namespace
 
-double MethodStep::median() const {
-  std::vector<double> s = seconds;
-  std::sort(s.begin(), s.end());
-  const std::size_t n = s.size();
-  if (n == 0) return 0.0;
-  return n % 2 ? s[n / 2] : 0.5 * (s[n / 2 - 1] + s[n / 2]);
-}
+double MethodStep::median() const { return seconds.empty() ? 0.0 : harness::median(seconds); }
 double MethodStep::min() const { return seconds.empty() ? 0.0 : *std::min_element(seconds.begin(), seconds.end()); }
 double MethodStep::max() const { return seconds.empty() ? 0.0 : *std::max_element(seconds.begin(), seconds.end()); }
 

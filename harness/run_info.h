@@ -18,6 +18,9 @@ struct RunInfo {
 
 RunInfo run_info();
 
+// Median of a sample (NaN when empty): what every timing in the results is.
+double median(std::vector<double> v);
+
 // Numbers as the result files print them: %.Ng ("0.0123", "1.5e-07").
 std::string format_number(double v, int digits = 6);
 
