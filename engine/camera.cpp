@@ -124,25 +124,25 @@ Camera Camera::perspective(const datasets::Dims& d, const glm::dvec3& sp, const 
   return c;
 }
 
-Ray Camera::ray(int px, int py) const {
+Ray Camera::ray_at(double pu, double pv) const {
   Ray r;
   switch (kind_) {
     case CameraKind::ortho_z: {
-      const int vy = height_ - 1 - py;
-      r.origin = glm::dvec3((px + 0.5) * spacing_.x, (vy + 0.5) * spacing_.y, 0.0);
+      r.origin = glm::dvec3(pu * spacing_.x, (height_ - pv) * spacing_.y, 0.0);
       r.dir = glm::dvec3(0.0, 0.0, 1.0);
+      if (r.origin.x < 0.0 || r.origin.x > box_.x || r.origin.y < 0.0 || r.origin.y > box_.y) return r;
       r.t0 = 0.0;
       r.t1 = box_.z;
       return r;
     }
     case CameraKind::ortho: {
-      const double u = (px + 0.5 - 0.5 * width_) * pixel_, v = (0.5 * height_ - py - 0.5) * pixel_;
+      const double u = (pu - 0.5 * width_) * pixel_, v = (0.5 * height_ - pv) * pixel_;
       r.origin = origin_ + right_ * u + up_ * v;
       r.dir = dir_;
       break;
     }
     case CameraKind::perspective: {
-      const double u = (px + 0.5 - 0.5 * width_) * pixel_, v = (0.5 * height_ - py - 0.5) * pixel_;
+      const double u = (pu - 0.5 * width_) * pixel_, v = (0.5 * height_ - pv) * pixel_;
       r.origin = origin_;
       r.dir = glm::normalize(dir_ + right_ * u + up_ * v);
       break;

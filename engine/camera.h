@@ -51,7 +51,16 @@ class Camera {
   double voxel() const { return voxel_; }
   // Largest t at which a ray can still be inside the volume.
   double max_depth() const { return max_depth_; }
-  Ray ray(int px, int py) const;
+  Ray ray(int px, int py) const { return ray_at(px + 0.5, py + 0.5); }
+  // The ray through a point of the image in pixel units (pixel (px, py)
+  // spans [px, px + 1) x [py, py + 1)): sub-pixel rays for splatting.
+  Ray ray_at(double u, double v) const;
+  // Perspective: the eye; ortho: a point of the image plane.
+  const glm::dvec3& origin() const { return origin_; }
+  // The central view direction (unit length).
+  const glm::dvec3& direction() const { return dir_; }
+  // World extent of the volume box.
+  const glm::dvec3& box() const { return box_; }
   std::string describe() const;
 
  private:

@@ -11,6 +11,8 @@ engine_sources = files(
   'sample_buffer.cpp',
   'sb_renderer.cpp',
   'progressive.cpp',
+  'splat.cpp',
+  'splat_renderer.cpp',
 )
 engine_lib = static_library('vplane_engine', engine_sources,
   include_directories : top_inc,

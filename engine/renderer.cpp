@@ -10,6 +10,7 @@ namespace vplane::engine {
 std::unique_ptr<Renderer> make_exact_renderer(const Scene&, const SceneState&);
 std::unique_ptr<Renderer> make_vp_renderer(const Scene&, const SceneState&, const PlaneConfig&);
 std::unique_ptr<Renderer> make_sb_renderer(const Scene&, const SceneState&, bool array, Keep keep);
+std::unique_ptr<Renderer> make_splat_renderer(Method, const Scene&, const SceneState&, const RendererOptions&);
 
 std::string_view method_name(Method m) {
   switch (m) {
@@ -17,17 +18,26 @@ std::string_view method_name(Method m) {
     case Method::vp: return "vp";
     case Method::sb: return "sb";
     case Method::sb_array: return "sb-array";
+    case Method::splat_exact: return "splat-exact";
+    case Method::splat_vp: return "splat-vp";
   }
   return "?";
 }
 
 std::optional<Method> method_from_name(std::string_view s) {
-  for (Method m : {Method::exact, Method::vp, Method::sb, Method::sb_array})
+  for (Method m : {Method::exact, Method::vp, Method::sb, Method::sb_array, Method::splat_exact, Method::splat_vp})
     if (method_name(m) == s) return m;
   return std::nullopt;
 }
 
-std::vector<std::string_view> method_names() { return {"exact", "vp", "sb", "sb-array"}; }
+std::vector<std::string_view> method_names() { return {"exact", "vp", "sb", "sb-array", "splat-exact", "splat-vp"}; }
+
+std::vector<glm::vec4> Renderer::image_at(int zoom) const {
+  if (zoom != 1)
+    throw std::invalid_argument(std::string(method_name(method())) + ": no image at zoom " + std::to_string(zoom) +
+                                " (only splat-vp and splat-exact give larger images)");
+  return image();
+}
 
 std::size_t Bytes::total() const {
   std::size_t t = 0;
@@ -132,6 +142,8 @@ std::unique_ptr<Renderer> make_renderer(Method m, const Scene& scene, const Scen
     case Method::vp: return make_vp_renderer(scene, state, options.plane);
     case Method::sb: return make_sb_renderer(scene, state, false, options.sb_samples);
     case Method::sb_array: return make_sb_renderer(scene, state, true, options.sb_samples);
+    case Method::splat_exact:
+    case Method::splat_vp: return make_splat_renderer(m, scene, state, options);
   }
   throw std::invalid_argument("renderer: unknown method");
 }

@@ -27,14 +27,20 @@
 #include <glm/vec4.hpp>
 
 #include "engine/scene.h"
+#include "engine/splat.h"
 #include "engine/virtual_plane.h"
 
 namespace vplane::engine {
 
-enum class Method : std::uint8_t { exact, vp, sb, sb_array };
+enum class Method : std::uint8_t { exact, vp, sb, sb_array, splat_exact, splat_vp };
 std::string_view method_name(Method);
 std::optional<Method> method_from_name(std::string_view);
 std::vector<std::string_view> method_names();
+// Splatting (engine/splat.h) rather than ray casting.
+inline bool is_splat(Method m) { return m == Method::splat_exact || m == Method::splat_vp; }
+// The exact renderer a method's images are measured against: the exact ray
+// caster for ray casting, the exact splat for splatting.
+inline Method reference_method(Method m) { return is_splat(m) ? Method::splat_exact : Method::exact; }
 
 // Bytes held, by structure, as the structures count them. `parts` add up
 // to the total; `info` are other views of the same bytes (e.g. nodes by
@@ -80,6 +86,11 @@ class Renderer {
   }
   // Premultiplied RGBA, row 0 at the top.
   virtual std::vector<glm::vec4> image() const = 0;
+  // The image `zoom` times the scene's size per axis, from the same
+  // structure (splatting: a compression frame of K / zoom cells); zoom 1
+  // is image(). Throws std::invalid_argument for a zoom not offered.
+  virtual int max_zoom() const { return 1; }
+  virtual std::vector<glm::vec4> image_at(int zoom) const;
   virtual Bytes bytes() const = 0;
   // The structure's own invariants (the virtual plane's cells); the first
   // violation, empty when none.
@@ -120,6 +131,9 @@ struct RendererOptions {
   // sb, sb-array: a node for every sample along the ray, as the paper's
   // baseline (all), or for the visible samples only.
   Keep sb_samples = Keep::all;
+  // splat-vp, splat-exact: the footprints and the zoom (splat-vp: nets of
+  // K / zoom cells, images at zooms dividing it).
+  SplatOptions splat;
 };
 
 std::unique_ptr<Renderer> make_renderer(Method method, const Scene& scene, const SceneState& state,

@@ -161,10 +161,14 @@ float Scene::value(const Level& lv, const glm::dvec3& p) const {
   return lerp(lerp(c00, c10, f[1]), lerp(c01, c11, f[1]), f[2]);
 }
 
-bool Scene::sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s) const {
+bool Scene::classify(int level, const glm::dvec3& p, const glm::dvec3& dir, Sample& s) const {
+  return sample(levels_.at(static_cast<std::size_t>(level)), p, dir, s, 0.0);
+}
+
+bool Scene::sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s, double ratio) const {
   const auto c = tf_.lookup(value(lv, p));
   if (c.class_id < 0 || !(c.opacity > 0.0f)) return false;
-  s.opacity = correct_opacity(c.opacity, lv.opacity_ratio);
+  s.opacity = ratio > 0.0 ? correct_opacity(c.opacity, ratio) : double(c.opacity);
   s.class_id = static_cast<std::uint8_t>(c.class_id);
   glm::vec3 col = c.colour;
   const ShadingOptions& sh = options_.shading;
@@ -265,7 +269,7 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     ++counters.samples;
     Sample s;
     bool visible = false;
-    if (sample(lv, p, ray.dir, s)) {
+    if (sample(lv, p, ray.dir, s, lv.opacity_ratio)) {
       s.id = j;
       s.opacity = edited_opacity(state, x, y, s.class_id, j, s.opacity);
       visible = s.opacity > 0.0;

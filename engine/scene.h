@@ -167,6 +167,13 @@ class Scene {
     return state.pixel_levels.empty() ? state.base
                                       : state.pixel_levels[static_cast<std::size_t>(y) * width() + x];
   }
+  // Classification and shading of level `level` at world point p, lit and
+  // seen along `dir` (as a ray sample is): false when transparent. The
+  // opacity is the transfer function's, for its unit distance, not
+  // corrected for any spacing (splatting scales it by each footprint).
+  bool classify(int level, const glm::dvec3& p, const glm::dvec3& dir, Sample& s) const;
+  // The world length of one finest sample step (options().step voxels).
+  double step_world() const { return step_world_; }
   // log(termination), -inf when disabled.
   double stop_log_t() const { return stop_; }
 
@@ -208,7 +215,9 @@ class Scene {
   // early stop. The shared body of walk and walk_range.
   RayEnd march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
                bool terminate, Keep keep, std::vector<Sample>& out, Counters& counters) const;
-  bool sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s) const;
+  // ratio > 0: the opacity corrected for that spacing ratio; 0: as the
+  // transfer function gives it.
+  bool sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s, double ratio) const;
   float value(const Level& lv, const glm::dvec3& p) const;
 
   Camera camera_;

@@ -39,7 +39,8 @@ std::vector<engine::Method> parse_methods(const std::string& text, const std::st
   std::string item;
   while (std::getline(ss, item, ',')) {
     const auto m = engine::method_from_name(item);
-    if (!m) throw datasets::InputError(where, "--method takes vp, sb, sb-array or exact (comma-separated), got '" + item + "'");
+    if (!m || engine::is_splat(*m))
+      throw datasets::InputError(where, "--method takes vp, sb, sb-array or exact (comma-separated), got '" + item + "'");
     if (std::find(out.begin(), out.end(), *m) != out.end())
       throw datasets::InputError(where, "--method lists '" + item + "' twice");
     out.push_back(*m);

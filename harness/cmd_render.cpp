@@ -28,13 +28,15 @@ namespace vplane::harness {
 
 int cmd_render(Args& args) {
   std::vector<std::string> valued{"volume", "tf",          "grid",  "method",      "out",  "error",
-                                  "stats",  "compress", "sb-samples", "target-rmse", "model", "model-phantom"};
+                                  "stats",  "compress", "sb-samples", "target-rmse", "model", "model-phantom",
+                                  "frame", "sigma", "radius"};
   for (const auto& o : scene_option_names()) valued.push_back(o);
   for (const auto& o : plane_option_names()) valued.push_back(o);
   args.accept(valued, {"no-shading"});
   if (args.help()) {
     std::printf(
-        "usage: vplane render [--volume] FILE --out IMAGE.png|.exr [--method exact|vp|sb|sb-array]\n"
+        "usage: vplane render [--volume] FILE --out IMAGE.png|.exr\n"
+        "                     [--method exact|vp|sb|sb-array|splat-exact|splat-vp] [--frame N] [--sigma S] [--radius R]\n"
         "                     [--tf TF.json] [--grid NAME] [--compress AXIS[:FACTOR]]\n"
         "                     [--camera ortho-z|ortho|persp] [--size WxH] [--view X,Y,Z] [--up X,Y,Z]\n"
         "                     [--zoom Z] [--eye X,Y,Z] [--target X,Y,Z] [--fov DEG]\n"
@@ -53,6 +55,11 @@ int cmd_render(Args& args) {
         "ones only. --termination: transmittance below which a ray\n"
         "stops (default 1e-4, 0 = never). --stats writes the counters as JSON. EXR output is\n"
         "linear float RGBA (premultiplied).\n"
+        "Splatting (splat-exact, splat-vp): every voxel a Gaussian footprint (--sigma, default 0.6,\n"
+        "--radius, default 1.6, in voxels) projected front to back in slice order. --frame N (N divides\n"
+        "K, default K) writes an image K/N times larger per axis: splat-vp fills nets of N x N cells\n"
+        "(K/N x K/N nets per pixel, the cells of one K x K net) and splat-vp is measured against\n"
+        "splat-exact at the same ray points.\n"
         "--target-rmse E (vp only): chooses the cheapest K and level (full or z/2) that the fitted\n"
         "models of `vplane error-time` (MODEL.json, default results/error_time_model.json, entry\n"
         "NAME, default sloth) predict will meet E against the exact image at step 0.25, renders\n"
@@ -67,8 +74,25 @@ int cmd_render(Args& args) {
   const std::string out = args.require("out");
   const std::string mname = args.get_or("method", "exact");
   const auto method = engine::method_from_name(mname);
-  if (!method) throw datasets::InputError(args.command(), "--method must be exact, vp, sb or sb-array");
+  if (!method)
+    throw datasets::InputError(args.command(), "--method must be exact, vp, sb, sb-array, splat-exact or splat-vp");
   engine::PlaneConfig pc = plane_config_from(args);
+  const bool splat = engine::is_splat(*method);
+  int zoom = 1;
+  if (args.get("frame")) {
+    if (!splat) throw datasets::InputError(args.command(), "--frame needs --method splat-vp or splat-exact");
+    const int n = static_cast<int>(args.get_int("frame", pc.rate, 1, pc.rate));
+    if (pc.rate % n != 0 || (*method == engine::Method::splat_vp && n < 2))
+      throw datasets::InputError(args.command(), "--frame must divide --rate " + std::to_string(pc.rate) +
+                                                     (*method == engine::Method::splat_vp ? " and be at least 2" : ""));
+    zoom = pc.rate / n;
+  }
+  if (!splat && (args.get("sigma") || args.get("radius")))
+    throw datasets::InputError(args.command(), "--sigma and --radius need --method splat-vp or splat-exact");
+  engine::SplatOptions splat_options;
+  splat_options.zoom = zoom;
+  splat_options.sigma = args.get_double("sigma", 0.6, 0.06, 7.9);
+  splat_options.radius = args.get_double("radius", 1.6, 0.5, 15.9);
   const CameraSpec cam = camera_from(args);
   const engine::SceneOptions so = scene_options_from(args);
   std::optional<CompressSpec> compress;
@@ -101,18 +125,24 @@ int cmd_render(Args& args) {
   SceneSetup setup = make_scene(vol, std::move(tf), cam, compress, so, file);
   const engine::Scene& scene = *setup.scene;
   const engine::Keep keep = parse_keep(args.get_or("sb-samples", "all"), args.command() + " --sb-samples");
-  check_memory(scene, *method, pc, keep, file);
-  const int w = scene.width(), h = scene.height();
+  check_memory(scene, *method, pc, keep, file, zoom);
+  const int w = scene.width() * zoom, h = scene.height() * zoom;
 
   engine::RendererOptions ro;
   ro.plane = pc;
   ro.sb_samples = keep;
-  auto r = engine::make_renderer(*method, scene, setup.state, ro);
+  ro.splat = splat_options;
+  std::unique_ptr<engine::Renderer> r;
+  try {
+    r = engine::make_renderer(*method, scene, setup.state, ro);
+  } catch (const std::invalid_argument& e) {
+    throw datasets::InputError(args.command(), e.what());
+  }
   engine::Counters counters;
   const auto t0 = std::chrono::steady_clock::now();
   r->render(counters);
   const double secs = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
-  const std::vector<glm::vec4> img = r->image();
+  const std::vector<glm::vec4> img = r->image_at(zoom);
   const engine::Bytes bytes = r->bytes();
 
   nlohmann::json stats = {{"method", mname},
@@ -133,7 +163,13 @@ int cmd_render(Args& args) {
   for (const auto& [name, b] : bytes.parts) stats["bytes_parts"][name] = b;
   if (*method == engine::Method::sb || *method == engine::Method::sb_array)
     stats["sb_samples"] = keep == engine::Keep::all ? "all" : "visible";
-  if (*method == engine::Method::vp) {
+  if (splat) {
+    stats["frame"] = pc.rate / zoom;
+    stats["zoom"] = zoom;
+    stats["sigma"] = splat_options.sigma;
+    stats["radius"] = splat_options.radius;
+  }
+  if (*method == engine::Method::vp || *method == engine::Method::splat_vp) {
     stats["rate"] = pc.rate;
     stats["layout"] = engine::layout_name(pc.layout);
     stats["policy"] = engine::policy_name(pc.policy);
@@ -144,15 +180,16 @@ int cmd_render(Args& args) {
               static_cast<unsigned long long>(counters.samples), static_cast<unsigned long long>(counters.skipped),
               static_cast<unsigned long long>(counters.terminated), so.termination, human_bytes(double(bytes.total())).c_str(),
               bytes.describe().c_str());
-  if (*method != engine::Method::exact) {
-    auto ex = engine::make_renderer(engine::Method::exact, scene, setup.state);
+  if (*method != engine::reference_method(*method)) {
+    auto ex = engine::make_renderer(engine::reference_method(*method), scene, setup.state, ro);
     engine::Counters ec;
     ex->render(ec);
-    const std::vector<glm::vec4> exact = ex->image();
+    const std::vector<glm::vec4> exact = ex->image_at(zoom);
     const ImageError err = image_error(img, exact);
     stats["rmse"] = err.rmse;
     stats["max_abs_error"] = err.max_abs;
-    std::printf("error against exact: rmse %.6f, max |error| %.6f\n", err.rmse, err.max_abs);
+    std::printf("error against %s: rmse %.6f, max |error| %.6f\n",
+                std::string(engine::method_name(engine::reference_method(*method))).c_str(), err.rmse, err.max_abs);
     if (auto e = args.get("error")) write_image(*e, w, h, error_image(img, exact, 16.0f));
   }
   if (target) {

@@ -17,5 +17,6 @@ int cmd_memory(Args& args);
 int cmd_error_time(Args& args);
 int cmd_scaling(Args& args);
 int cmd_progressive(Args& args);
+int cmd_projection(Args& args);
 
 }  // namespace vplane::harness

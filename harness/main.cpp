@@ -22,7 +22,7 @@ const Entry entries[] = {
     {"info", "dims, spacing, value range and voxels per class of a volume", vplane::harness::cmd_info},
     {"compress", "average pairs of voxels along one axis (the paper's preparation)",
      vplane::harness::cmd_compress},
-    {"render", "one shaded ray-cast image by one renderer (exact, vp, sb, sb-array)",
+    {"render", "one shaded image by one renderer (ray casting or splatting)",
      vplane::harness::cmd_render},
     {"protocol", "run an exploration protocol on several renderers side by side",
      vplane::harness::cmd_protocol},
@@ -36,6 +36,8 @@ const Entry entries[] = {
      vplane::harness::cmd_scaling},
     {"progressive", "a coarse image at once, refined pass by pass to level 0, with an anytime log",
      vplane::harness::cmd_progressive},
+    {"projection", "splatting on the virtual plane: three image sizes from one plane, and Table I",
+     vplane::harness::cmd_projection},
     {"stability", "numerical stability report of the virtual plane's tools",
      vplane::harness::cmd_stability},
 };

@@ -20,6 +20,7 @@ harness_sources = files(
   'protocol_runner.cpp',
   'cmd_protocol.cpp',
   'cmd_table1.cpp',
+  'cmd_projection.cpp',
   'cmd_memory.cpp',
   'cmd_error_time.cpp',
   'cmd_scaling.cpp',

@@ -160,7 +160,7 @@ Protocol parse_protocol(const std::string& json_text, const std::string& path) {
   for (const json& m : j["methods"]) {
     const std::string name = text(p, m, "methods[]");
     const auto method = engine::method_from_name(name);
-    if (!method) fail(p, "unknown method '" + name + "' (exact, vp, sb, sb-array)");
+    if (!method) fail(p, "unknown method '" + name + "' (exact, vp, sb, sb-array, splat-exact, splat-vp)");
     for (auto q : p.methods)
       if (q == *method) fail(p, "method '" + name + "' listed twice");
     p.methods.push_back(*method);

@@ -119,8 +119,9 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
   ro.plane = p.plane;
   ro.sb_samples = p.sb_samples;
   std::vector<std::unique_ptr<engine::Renderer>> current(p.methods.size());
-  const bool has_exact = std::find(p.methods.begin(), p.methods.end(), engine::Method::exact) != p.methods.end();
-  std::unique_ptr<engine::Renderer> reference;  // the truth, untimed, when exact is not listed
+  // The truth of each family (exact for ray casting, splat-exact for
+  // splatting): the listed method's image, or an untimed reference.
+  std::map<engine::Method, std::unique_ptr<engine::Renderer>> references;
   for (std::size_t k = 0; k < steps.size(); ++k) {
     const ResolvedStep& s = steps[k];
     std::vector<MethodStep> rows(p.methods.size());
@@ -143,40 +144,50 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
       std::fprintf(stderr, "protocol: %s: stopping; finished %zu of %zu steps\n", interrupt_name(), k, steps.size());
       break;
     }
-    std::vector<glm::vec4> truth;
-    const engine::SceneState* truth_state = nullptr;
-    if (has_exact) {
-      for (std::size_t m = 0; m < p.methods.size(); ++m)
-        if (p.methods[m] == engine::Method::exact) {
-          truth = current[m]->image();
-          truth_state = &current[m]->state();
-        }
-    } else {
-      if (k == 0) reference = engine::make_renderer(engine::Method::exact, scene, setup.state);
-      engine::Counters c;
-      apply(*reference, s, c);
-      truth = reference->image();
-      truth_state = &reference->state();
+    struct Truth {
+      std::vector<glm::vec4> image;
+      const engine::SceneState* state = nullptr;
+    };
+    std::map<engine::Method, Truth> truths;
+    for (engine::Method want : p.methods) {
+      const engine::Method ref = engine::reference_method(want);
+      if (truths.count(ref)) continue;
+      Truth& t = truths[ref];
+      const auto listed = std::find(p.methods.begin(), p.methods.end(), ref);
+      if (listed != p.methods.end()) {
+        const auto& r = current[static_cast<std::size_t>(listed - p.methods.begin())];
+        t.image = r->image();
+        t.state = &r->state();
+      } else {
+        auto& r = references[ref];
+        if (k == 0) r = engine::make_renderer(ref, scene, setup.state, ro);
+        engine::Counters c;
+        apply(*r, s, c);
+        t.image = r->image();
+        t.state = &r->state();
+      }
     }
     for (std::size_t m = 0; m < p.methods.size(); ++m) {
       MethodStep& row = rows[m];
       row.step = s.step->name;
       row.method = std::string(engine::method_name(p.methods[m]));
       std::vector<glm::vec4> img = current[m]->image();
+      const Truth& t = truths.at(engine::reference_method(p.methods[m]));
+      const std::vector<glm::vec4>& truth = t.image;
       const ImageError e = image_error(img, truth);
       row.rmse = e.rmse;
       row.max_abs = e.max_abs;
       row.bytes = current[m]->bytes();
       row.peak_rss = peak_rss_bytes();
       if (p.methods[m] == engine::Method::vp && p.plane.policy == engine::Policy::carry)
-        row.outside_bound = count_outside_bound(scene, *truth_state, img, truth, p.plane.rate * p.plane.rate);
+        row.outside_bound = count_outside_bound(scene, *t.state, img, truth, p.plane.rate * p.plane.rate);
       if (!options.out.empty()) {
         const std::string base = (fs::path(options.out) / (row.step + "-" + row.method)).string();
         write_image(base + ".exr", run.width, run.height, img);
         write_image(base + ".png", run.width, run.height, img);
-        if (p.methods[m] == engine::Method::vp)
-          write_image((fs::path(options.out) / (row.step + "-vp-error.png")).string(), run.width, run.height,
-                      error_image(img, truth, 16.0f));
+        if (p.methods[m] == engine::Method::vp || p.methods[m] == engine::Method::splat_vp)
+          write_image((fs::path(options.out) / (row.step + "-" + row.method + "-error.png")).string(), run.width,
+                      run.height, error_image(img, truth, 16.0f));
       }
       std::fprintf(stderr, "protocol: [%6.1f s] step %zu/%zu %-16s %-8s median %.4f s, %llu samples, rmse %.5f\n",
                    since(t_start), k + 1, steps.size(), row.step.c_str(), row.method.c_str(), row.median(),
@@ -184,7 +195,7 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
       if (options.keep_images) row.image = std::move(img);
       run.rows.push_back(std::move(row));
     }
-    run.truth.push_back(std::move(truth));
+    run.truth.push_back(truths.begin()->second.image);
   }
   return run;
 }

@@ -65,7 +65,7 @@ std::string human_bytes(double b) {
 }
 
 void check_memory(const engine::Scene& scene, engine::Method method, const engine::PlaneConfig& plane,
-                  engine::Keep sb_samples, const std::string& where) {
+                  engine::Keep sb_samples, const std::string& where, int zoom) {
   const double pixels = double(scene.width()) * double(scene.height());
   const double depth = scene.camera().max_depth() / (scene.options().step * scene.camera().voxel()) + 1.0;
   double need = pixels * 16.0;  // an image
@@ -83,6 +83,14 @@ void check_memory(const engine::Scene& scene, engine::Method method, const engin
       // so the per-pixel part and one node a pixel.
       need += pixels * (8.0 + 8.0 + 48.0 * (sb_samples == engine::Keep::all ? depth : 1.0));
       break;
+    case engine::Method::splat_exact: need += pixels * (double(zoom) * zoom - 1.0) * 16.0; break;
+    case engine::Method::splat_vp: {
+      // The cells of one K x K net per pixel whatever the zoom; an image
+      // and a ray end per ray point.
+      const double cell = plane.layout == engine::Layout::faithful ? sizeof(engine::VirtualCell) : 2.0;
+      need += pixels * (double(plane.rate) * plane.rate * cell + double(zoom) * zoom * 24.0);
+      break;
+    }
   }
   datasets::check_allocation(need, where, std::string(engine::method_name(method)) + " at " +
                                              std::to_string(scene.width()) + "x" + std::to_string(scene.height()));

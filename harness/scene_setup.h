@@ -48,9 +48,10 @@ SceneSetup make_scene(std::shared_ptr<const datasets::Volume> full, datasets::Tr
 // Refuses (InputError naming `where`) an image whose structures would need
 // more memory than the machine has, before anything is allocated. The vp
 // estimate assumes every pixel covered, the sb one (every sample kept) a
-// node for every step of the longest ray.
+// node for every step of the longest ray; splatting at `zoom` ray points
+// per pixel side.
 void check_memory(const engine::Scene& scene, engine::Method method, const engine::PlaneConfig& plane,
-                  engine::Keep sb_samples, const std::string& where);
+                  engine::Keep sb_samples, const std::string& where, int zoom = 1);
 
 // Peak resident set of this process so far, bytes.
 std::size_t peak_rss_bytes();

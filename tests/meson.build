@@ -10,6 +10,7 @@ test_modules = {
   'scene' : {'sources' : files('test_scene.cpp'), 'deps' : [engine_dep]},
   'renderers' : {'sources' : files('test_renderers.cpp'), 'deps' : [engine_dep]},
   'progressive' : {'sources' : files('test_progressive.cpp'), 'deps' : [engine_dep]},
+  'splat' : {'sources' : files('test_splat.cpp'), 'deps' : [engine_dep]},
   'octree' : {'sources' : files('test_octree.cpp'), 'deps' : [octree_dep]},
 }
 # Every test knows the source tree (shipped data files), and sanitizer
