@@ -120,6 +120,7 @@ const Splatter::Shaded* Splatter::shaded(int level) const {
     datasets::check_allocation(double(count) * sizeof(Shaded), "splatting",
                                "the classified voxels of " + level_name(scene_, level));
     lv.shaded.reset(new Shaded[count]);
+    const datasets::Volume& vol = *scene_.level(level).volume;
     // Every voxel is classified here (one transfer-function lookup at its
     // centre, what the slice boxes need); its shading waits for the first
     // footprint that needs it (Splatter::colour).
@@ -129,7 +130,7 @@ const Splatter::Shaded* Splatter::shaded(int level) const {
           for (std::int64_t y = 0; y < n[1]; ++y)
             for (std::int64_t x = 0; x < n[0]; ++x) {
               Shaded& out = lv.shaded[static_cast<std::size_t>((z * n[1] + y) * n[0] + x)];
-              const auto c = scene_.tf().lookup(scene_.interpolate(level, centre(level, {x, y, z})));
+              const auto c = scene_.tf().lookup(vol.at(x, y, z));  // the value at its centre
               const bool visible = c.class_id >= 0 && c.opacity > 0.0f;
               out.opacity = visible ? c.opacity : 0.0f;
               out.class_id = visible ? static_cast<std::uint8_t>(c.class_id) : 0;

@@ -206,11 +206,13 @@ int cmd_projection(Args& args) {
   rop.out = images ? (fs::path(out) / "table1").string() : "";
   const ProtocolRun run = run_protocol(p, rop);
   std::ostringstream csv, md;
-  csv << info.csv_comment() << "step,method,median_s,min_s,max_s,samples,cells_written,bytes,rmse,max_abs_error,runs\n";
+  csv << info.csv_comment()
+      << "step,method,median_s,min_s,max_s,samples,cells_written,bytes,rmse,max_abs_error,runs,outside_bound\n";
   for (const MethodStep& r : run.rows)
     csv << r.step << "," << r.method << "," << fmt(r.median(), 6) << "," << fmt(r.min(), 6) << "," << fmt(r.max(), 6)
         << "," << r.counters.samples << "," << r.counters.cells_written << "," << r.bytes.total() << ","
-        << fmt(r.rmse, 6) << "," << fmt(r.max_abs, 6) << "," << r.seconds.size() << "\n";
+        << fmt(r.rmse, 6) << "," << fmt(r.max_abs, 6) << "," << r.seconds.size() << ","
+        << (r.outside_bound < 0 ? std::string() : std::to_string(r.outside_bound)) << "\n";
   md << "# Table I with splatting\n\n"
      << "The paper's protocol (`vplane table1`: z/2 initial image, reduction, intensification of the heart, "
         "refinement in front of it from the full data) on the " << run.volume_name << ", " << run.camera
@@ -230,11 +232,13 @@ int cmd_projection(Args& args) {
        << " | " << fmt(sv->median()) << " | " << fmt(se->median()) << " | " << fmt(se->median() / sv->median(), 3) << " | "
        << fmt(v->rmse) << " | " << fmt(sv->rmse) << " |\n";
   }
-  md << "\nCounters and bytes:\n\n| step | method | samples | cells written | bytes | rmse | max error |\n"
-        "|---|---|---:|---:|---:|---:|---:|\n";
+  md << "\nCounters and bytes (samples: positions classified for ray casting, footprints evaluated for "
+        "splatting):\n\n| step | method | samples | cells written | bytes | rmse | max error | pixels outside the "
+        "bound |\n|---|---|---:|---:|---:|---:|---:|---:|\n";
   for (const MethodStep& r : run.rows)
     md << "| " << r.step << " | " << r.method << " | " << r.counters.samples << " | " << r.counters.cells_written << " | "
-       << human_bytes(double(r.bytes.total())) << " | " << fmt(r.rmse) << " | " << fmt(r.max_abs) << " |\n";
+       << human_bytes(double(r.bytes.total())) << " | " << fmt(r.rmse) << " | " << fmt(r.max_abs) << " | "
+       << (r.outside_bound < 0 ? std::string() : std::to_string(r.outside_bound)) << " |\n";
   if (run.interrupted) md << "\n**Interrupted by " << interrupt_name() << ".**\n";
   md << "\n" << info.markdown_line();
   datasets::write_file_atomically((fs::path(out) / "table1.csv").string(), [&](std::ostream& o) { o << csv.str(); });

@@ -7,6 +7,8 @@ usage: harness/plots.py table1 [DIR]     DIR/table1.csv + DIR/table1/*.png -> DI
        harness/plots.py scaling [DIR]    DIR/scaling.csv -> DIR/scaling.png
        harness/plots.py progressive [DIR] DIR/*/anytime.csv -> DIR/progressive.png
                                           (DIR defaults to results/progressive)
+       harness/plots.py projection [DIR] DIR/frames.csv, DIR/table1.csv and images -> DIR/projection.png
+                                          (DIR defaults to results/projection)
 
 DIR defaults to results/ beside this script. Files are written to a
 temporary name first and renamed, so a failed plot leaves nothing behind.
@@ -216,7 +218,8 @@ def scaling(d):
     save(fig, os.path.join(d, "scaling.png"))
 
 
-COLOURS = {"vp": "tab:blue", "sb": "tab:orange", "sb-array": "tab:green", "exact": "tab:red"}
+COLOURS = {"vp": "tab:blue", "sb": "tab:orange", "sb-array": "tab:green", "exact": "tab:red",
+           "splat-vp": "tab:purple", "splat-exact": "tab:brown"}
 
 
 def progressive(d):
@@ -257,15 +260,50 @@ def progressive(d):
     save(fig, os.path.join(d, "progressive.png"))
 
 
+def projection(d):
+    frames = read_csv(os.path.join(d, "frames.csv"))
+    fig = plt.figure(figsize=(14, 12))
+    grid = fig.add_gridspec(3, len(frames), height_ratios=[1.5, 1.5, 1])
+    for j, r in enumerate(frames):
+        f = r["frame"]
+        for i, (suffix, label) in enumerate([("", "one plane, frame"), ("-error", "|plane - exact splat| x 16")]):
+            ax = fig.add_subplot(grid[i, j])
+            ax.imshow(mpimg.imread(os.path.join(d, f"frame{f}{suffix}.png")), interpolation="nearest")
+            ax.set_xticks([])
+            ax.set_yticks([])
+            if i == 0:
+                ax.set_title(f"frame {f} x {f} cells: {r['width']} x {r['height']}\n"
+                             f"rmse {float(r['rmse_same_points']):.4f} vs exact splat, same points\n"
+                             f"rmse {float(r['rmse_direct']):.4f} vs exact splat at this size", fontsize=10)
+            if j == 0:
+                ax.set_ylabel(label)
+    rows = read_csv(os.path.join(d, "table1.csv"))
+    med = {(r["step"], r["method"]): float(r["median_s"]) for r in rows}
+    ax = fig.add_subplot(grid[2, :])
+    methods = ["vp", "exact", "splat-vp", "splat-exact"]
+    width = 0.2
+    for k, m in enumerate(methods):
+        xs = [j + (k - 1.5) * width for j in range(len(STEPS))]
+        ax.bar(xs, [1e3 * med.get((s, m), float("nan")) for s in STEPS], width, label=m,
+               color=COLOURS.get(m, None))
+    ax.set_xticks(range(len(STEPS)))
+    ax.set_xticklabels(STEPS)
+    ax.set_yscale("log")
+    ax.set_ylabel("median ms")
+    ax.legend(ncol=4)
+    ax.set_title("Table I steps, ray casting and splatting (log scale)")
+    save(fig, os.path.join(d, "projection.png"))
+
+
 def main(argv):
     commands = {"table1": table1, "memory": memory, "error-time": error_time, "scaling": scaling,
-                "progressive": progressive}
+                "progressive": progressive, "projection": projection}
     if len(argv) < 2 or argv[1] not in commands:
         print(__doc__, file=sys.stderr)
         return 2
     d = argv[2] if len(argv) > 2 else os.path.join(HERE, "..", "results")
-    if len(argv) <= 2 and argv[1] == "progressive":
-        d = os.path.join(d, "progressive")
+    if len(argv) <= 2 and argv[1] in ("progressive", "projection"):
+        d = os.path.join(d, argv[1])
     try:
         commands[argv[1]](d)
     except (OSError, KeyError, ValueError) as e:

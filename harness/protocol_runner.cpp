@@ -67,6 +67,35 @@ long long count_outside_bound(const engine::Scene& scene, const engine::SceneSta
   return n;
 }
 
+// The same for splat-vp at one ray point per pixel, from the exact splat's
+// samples.
+long long count_outside_bound_splat(const engine::Scene& scene, const engine::SceneState& state,
+                                    const engine::SplatOptions& so, const std::vector<glm::vec4>& vp,
+                                    const std::vector<glm::vec4>& exact, int cells) {
+  if (so.zoom != 1) return -1;
+  const engine::Splatter sp(scene, state.base, so);
+  const int w = scene.width(), h = scene.height();
+  const double slack = scene.options().termination > 0.0 ? scene.options().termination + 1.0 / cells : 0.0;
+  std::vector<long long> per_row(static_cast<std::size_t>(h), 0);
+  tbb::parallel_for(0, h, [&](int y) {
+    std::vector<engine::Sample> s;
+    for (int x = 0; x < w; ++x) {
+      s.clear();
+      engine::Counters c;
+      sp.gather(state, x, y, 0, UINT32_MAX, 0.0, true, s, c);
+      const double colour_bound = engine::carry_bound(s, cells) + 0.5 / 255.0 + slack + 1e-6;
+      const double alpha_bound = 0.5 / cells + slack + 1e-6;
+      const std::size_t i = static_cast<std::size_t>(y) * w + x;
+      bool out = std::abs(vp[i].a - exact[i].a) > alpha_bound;
+      for (int ch = 0; ch < 3; ++ch) out = out || std::abs(vp[i][ch] - exact[i][ch]) > colour_bound;
+      per_row[static_cast<std::size_t>(y)] += out;
+    }
+  });
+  long long n = 0;
+  for (long long v : per_row) n += v;
+  return n;
+}
+
 }  // namespace
 
 double MethodStep::median() const { return seconds.empty() ? 0.0 : harness::median(seconds); }
@@ -181,6 +210,8 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
       row.peak_rss = peak_rss_bytes();
       if (p.methods[m] == engine::Method::vp && p.plane.policy == engine::Policy::carry)
         row.outside_bound = count_outside_bound(scene, *t.state, img, truth, p.plane.rate * p.plane.rate);
+      if (p.methods[m] == engine::Method::splat_vp && p.plane.policy == engine::Policy::carry)
+        row.outside_bound = count_outside_bound_splat(scene, *t.state, ro.splat, img, truth, p.plane.rate * p.plane.rate);
       if (!options.out.empty()) {
         const std::string base = (fs::path(options.out) / (row.step + "-" + row.method)).string();
         write_image(base + ".exr", run.width, run.height, img);
