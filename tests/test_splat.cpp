@@ -350,6 +350,32 @@ TEST(Splat, SeededEditSequencesStayWithinTheBound) {
     }
 }
 
+// Progressive refinement pixel by pixel is the same as one refinement of
+// those pixels' whole rays, for both splatting renderers and both layouts.
+TEST(Splat, RefiningListedPixelsEqualsARefinementOfThem) {
+  World w = make_world(Cam::ortho, 1e-4);
+  for (engine::Layout layout : {engine::Layout::compact, engine::Layout::faithful}) {
+    engine::RendererOptions ro = options(8, 2);
+    ro.plane.layout = layout;
+    for (engine::Method m : {engine::Method::splat_vp, engine::Method::splat_exact}) {
+      auto a = engine::make_renderer(m, *w.scene, w.base, ro), b = engine::make_renderer(m, *w.scene, w.base, ro);
+      engine::Counters c;
+      a->render(c);
+      b->render(c);
+      std::vector<std::uint32_t> all;
+      for (int i = 0; i < w.scene->width() * w.scene->height(); ++i) all.push_back(static_cast<std::uint32_t>(i));
+      a->refine_pixels(all, 0, c);
+      engine::Refinement r;
+      r.region = {0, 0, w.scene->width(), w.scene->height(), nullptr};
+      r.level = 0;
+      b->refine(r, c);
+      EXPECT_EQ(a->image_at(2), b->image_at(2)) << engine::method_name(m);
+      EXPECT_EQ(a->validate(), "");
+      EXPECT_THROW(a->refine_pixels(std::vector<std::uint32_t>{1u << 30}, 0, c), std::invalid_argument);
+    }
+  }
+}
+
 TEST(Splat, ImagesDoNotDependOnTheThreadCount) {
   World w = make_world(Cam::persp, 1e-4);
   std::vector<glm::vec4> img[2];
