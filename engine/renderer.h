@@ -159,6 +159,19 @@ struct KeySpan {
 void refined_segments(const Scene& scene, const SceneState& before, const Refinement& r, int x, int y,
                       std::uint32_t end, std::vector<KeySpan>& out);
 
+// Resumable rays on a virtual plane (vp, splat-vp): a ray that stopped by
+// early termination at `end` is continued if its pixel's transmittance is
+// back above the scene's threshold; walk(from, log_t, out) appends the
+// samples from key `from` on and returns where the ray stops now.
+template <class Walk>
+void continue_reopened(VirtualPlane& plane, RayEnd& end, int x, int y, double stop_log_t, Counters& c, Walk&& walk);
+// A refinement's result at one pixel: the coarse samples replaced, the fine
+// samples of segments the pixel held nothing for inserted, the ray
+// continued if it reopened. False (nothing done) when both lists are empty.
+template <class Walk>
+bool apply_refinement(VirtualPlane& plane, int x, int y, std::span<const Replacement> reps,
+                      std::span<const Sample> added, RayEnd& end, double stop_log_t, Counters& c, Walk&& walk);
+
 }  // namespace vplane::engine
 
 #include "engine/renderer_impl.h"

@@ -51,4 +51,27 @@ void Renderer::refine_listed(std::span<const std::uint32_t> pixels, int level, C
   for_pixel_list(changed, scene_.width(), counters, [&](int x, int y, Counters& c) { f(x, y, before, r, c); });
 }
 
+template <class Walk>
+void continue_reopened(VirtualPlane& plane, RayEnd& end, int x, int y, double stop_log_t, Counters& c, Walk&& walk) {
+  if (!end.terminated) return;
+  const double log_t = plane.log_transmittance(x, y);
+  if (log_t < stop_log_t) return;
+  thread_local std::vector<Sample> s;
+  s.clear();
+  end = walk(end.next, log_t, s);
+  ++c.continued;
+  if (!s.empty()) c.cells_written += plane.fill(x, y, s);
+}
+
+template <class Walk>
+bool apply_refinement(VirtualPlane& plane, int x, int y, std::span<const Replacement> reps,
+                      std::span<const Sample> added, RayEnd& end, double stop_log_t, Counters& c, Walk&& walk) {
+  if (reps.empty() && added.empty()) return false;
+  if (!reps.empty()) c.cells_written += plane.refine(x, y, reps).cells_written;
+  if (!added.empty()) c.cells_written += plane.insert(x, y, added).cells_written;
+  ++c.pixels;
+  continue_reopened(plane, end, x, y, stop_log_t, c, walk);
+  return true;
+}
+
 }  // namespace vplane::engine

@@ -223,6 +223,12 @@ class SplatVpRenderer final : public SplatBase {
                   std::shared_ptr<const Splatter> splat, int)
       : SplatBase(scene, state, std::move(splat)), config_(config) {}
 
+  // Continues point (x, y)'s splatting with the current state.
+  auto walker(int x, int y, Counters& c) {
+    return [this, x, y, &c](std::uint32_t from, double log_t, std::vector<Sample>& out) {
+      return splat_->gather(state_, x, y, from, UINT32_MAX, log_t, true, out, c);
+    };
+  }
   std::vector<glm::vec4> points() const override { return plane_ ? plane_->image() : std::vector<glm::vec4>{}; }
 
   // A refinement of depth keys [key_lo, key_hi) at one ray point: the
@@ -260,25 +266,11 @@ class SplatVpRenderer final : public SplatBase {
       reps.push_back({rec.id, std::span<const Sample>(fine.data() + f0, f - f0)});
     }
     added.insert(added.end(), fine.begin() + static_cast<std::ptrdiff_t>(f), fine.end());
-    if (reps.empty() && added.empty()) return;
-    if (!reps.empty()) c.cells_written += plane_->refine(x, y, reps).cells_written;
-    if (!added.empty()) c.cells_written += plane_->insert(x, y, added).cells_written;
-    ++c.pixels;
-    continue_point(x, y, c);
+    apply_refinement(*plane_, x, y, reps, added, ends_[index(x, y)], scene_.stop_log_t(), c, walker(x, y, c));
   }
 
-  // A point whose splatting stopped by early termination is continued if
-  // its transmittance is back above the threshold.
   void continue_point(int x, int y, Counters& c) {
-    RayEnd& e = ends_[index(x, y)];
-    if (!e.terminated) return;
-    const double log_t = plane_->log_transmittance(x, y);
-    if (log_t < scene_.stop_log_t()) return;
-    thread_local std::vector<Sample> s;
-    s.clear();
-    e = splat_->gather(state_, x, y, e.next, UINT32_MAX, log_t, true, s, c);
-    ++c.continued;
-    if (!s.empty()) c.cells_written += plane_->fill(x, y, s);
+    continue_reopened(*plane_, ends_[index(x, y)], x, y, scene_.stop_log_t(), c, walker(x, y, c));
   }
 
   PlaneConfig config_;  // the plane: the zoomed grid, nets of K / zoom cells

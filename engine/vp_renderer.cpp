@@ -101,6 +101,12 @@ class VpRenderer final : public Renderer {
  private:
   std::size_t index(int x, int y) const { return static_cast<std::size_t>(y) * config_.width + x; }
 
+  // Continues pixel (x, y)'s ray with the current state.
+  auto walker(int x, int y, Counters& c) {
+    return [this, x, y, &c](std::uint32_t from, double log_t, std::vector<Sample>& out) {
+      return scene_.walk(state_, x, y, from, log_t, out, c);
+    };
+  }
   // Refinement r of one pixel, from the state `before` it to state_.
   void refine_pixel(int x, int y, const SceneState& before, const Refinement& r, Counters& c) {
     thread_local std::vector<KeySpan> runs;
@@ -132,25 +138,11 @@ class VpRenderer final : public Renderer {
                        fine.begin() + static_cast<std::ptrdiff_t>(f));
         s = end;
       }
-    if (reps.empty() && added.empty()) return;
-    if (!reps.empty()) c.cells_written += plane_->refine(x, y, reps).cells_written;
-    if (!added.empty()) c.cells_written += plane_->insert(x, y, added).cells_written;
-    ++c.pixels;
-    continue_ray(x, y, c);
+    apply_refinement(*plane_, x, y, reps, added, ends_[index(x, y)], scene_.stop_log_t(), c, walker(x, y, c));
   }
 
-  // A ray that stopped by early termination is continued if its pixel's
-  // transmittance is back above the threshold.
   void continue_ray(int x, int y, Counters& c) {
-    RayEnd& e = ends_[index(x, y)];
-    if (!e.terminated) return;
-    const double log_t = plane_->log_transmittance(x, y);
-    if (log_t < scene_.stop_log_t()) return;
-    thread_local std::vector<Sample> s;
-    s.clear();
-    e = scene_.walk(state_, x, y, e.next, log_t, s, c);
-    ++c.continued;
-    if (!s.empty()) c.cells_written += plane_->fill(x, y, s);
+    continue_reopened(*plane_, ends_[index(x, y)], x, y, scene_.stop_log_t(), c, walker(x, y, c));
   }
 
   PlaneConfig config_;

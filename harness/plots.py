@@ -58,19 +58,22 @@ def table1(d):
                 ax.set_title(f"({'abcd'[j]}) {step}\nvp rmse {err[(step, 'vp')]:.4f}")
             if j == 0:
                 ax.set_ylabel(label)
-    ax = fig.add_subplot(grid[3, :])
-    methods = ["vp", "sb", "sb-array", "exact"]
-    width = 0.2
+    step_bars(fig.add_subplot(grid[3, :]), med, ["vp", "sb", "sb-array", "exact"], "time per step (log scale)")
+    save(fig, os.path.join(d, "table1.png"))
+
+
+def step_bars(ax, med, methods, title):
+    """Median ms of each Table I step, one bar a method, log scale."""
+    width = 0.8 / len(methods)
     for k, m in enumerate(methods):
-        xs = [j + (k - 1.5) * width for j in range(len(STEPS))]
-        ax.bar(xs, [1e3 * med[(s, m)] for s in STEPS], width, label=m)
+        xs = [j + (k - (len(methods) - 1) / 2) * width for j in range(len(STEPS))]
+        ax.bar(xs, [1e3 * med.get((s, m), float("nan")) for s in STEPS], width, label=m, color=COLOURS.get(m))
     ax.set_xticks(range(len(STEPS)))
     ax.set_xticklabels(STEPS)
     ax.set_yscale("log")
     ax.set_ylabel("median ms")
-    ax.legend(ncol=4)
-    ax.set_title("time per step (log scale)")
-    save(fig, os.path.join(d, "table1.png"))
+    ax.legend(ncol=len(methods))
+    ax.set_title(title)
 
 
 def memory(d):
@@ -279,19 +282,8 @@ def projection(d):
                 ax.set_ylabel(label)
     rows = read_csv(os.path.join(d, "table1.csv"))
     med = {(r["step"], r["method"]): float(r["median_s"]) for r in rows}
-    ax = fig.add_subplot(grid[2, :])
-    methods = ["vp", "exact", "splat-vp", "splat-exact"]
-    width = 0.2
-    for k, m in enumerate(methods):
-        xs = [j + (k - 1.5) * width for j in range(len(STEPS))]
-        ax.bar(xs, [1e3 * med.get((s, m), float("nan")) for s in STEPS], width, label=m,
-               color=COLOURS.get(m, None))
-    ax.set_xticks(range(len(STEPS)))
-    ax.set_xticklabels(STEPS)
-    ax.set_yscale("log")
-    ax.set_ylabel("median ms")
-    ax.legend(ncol=4)
-    ax.set_title("Table I steps, ray casting and splatting (log scale)")
+    step_bars(fig.add_subplot(grid[2, :]), med, ["vp", "exact", "splat-vp", "splat-exact"],
+              "Table I steps, ray casting and splatting (log scale)")
     save(fig, os.path.join(d, "projection.png"))
 
 

@@ -43,8 +43,12 @@ void apply(engine::Renderer& r, const ResolvedStep& s, engine::Counters& c) {
 
 std::string fmt(double v) { return format_number(v); }
 
-long long count_outside_bound(const engine::Scene& scene, const engine::SceneState& state,
-                              const std::vector<glm::vec4>& vp, const std::vector<glm::vec4>& exact, int cells) {
+// Pixels of an approximate image outside the carry policy's bound of the
+// exact one: samples(x, y, out) gives pixel (x, y)'s samples as its exact
+// renderer composites them.
+template <class Samples>
+long long count_outside(const engine::Scene& scene, const std::vector<glm::vec4>& vp,
+                        const std::vector<glm::vec4>& exact, int cells, Samples&& samples) {
   const int w = scene.width(), h = scene.height();
   const double slack = scene.options().termination > 0.0 ? scene.options().termination + 1.0 / cells : 0.0;
   std::vector<long long> per_row(static_cast<std::size_t>(h), 0);
@@ -52,8 +56,7 @@ long long count_outside_bound(const engine::Scene& scene, const engine::SceneSta
     std::vector<engine::Sample> s;
     for (int x = 0; x < w; ++x) {
       s.clear();
-      engine::Counters c;
-      scene.walk(state, x, y, 0, 0.0, s, c);
+      samples(x, y, s);
       const double colour_bound = engine::carry_bound(s, cells) + 0.5 / 255.0 + slack + 1e-6;
       const double alpha_bound = 0.5 / cells + slack + 1e-6;
       const std::size_t i = static_cast<std::size_t>(y) * w + x;
@@ -67,6 +70,14 @@ long long count_outside_bound(const engine::Scene& scene, const engine::SceneSta
   return n;
 }
 
+long long count_outside_bound(const engine::Scene& scene, const engine::SceneState& state,
+                              const std::vector<glm::vec4>& vp, const std::vector<glm::vec4>& exact, int cells) {
+  return count_outside(scene, vp, exact, cells, [&](int x, int y, std::vector<engine::Sample>& s) {
+    engine::Counters c;
+    scene.walk(state, x, y, 0, 0.0, s, c);
+  });
+}
+
 // The same for splat-vp at one ray point per pixel, from the exact splat's
 // samples.
 long long count_outside_bound_splat(const engine::Scene& scene, const engine::SceneState& state,
@@ -74,26 +85,10 @@ long long count_outside_bound_splat(const engine::Scene& scene, const engine::Sc
                                     const std::vector<glm::vec4>& exact, int cells) {
   if (so.zoom != 1) return -1;
   const engine::Splatter sp(scene, state.base, so);
-  const int w = scene.width(), h = scene.height();
-  const double slack = scene.options().termination > 0.0 ? scene.options().termination + 1.0 / cells : 0.0;
-  std::vector<long long> per_row(static_cast<std::size_t>(h), 0);
-  tbb::parallel_for(0, h, [&](int y) {
-    std::vector<engine::Sample> s;
-    for (int x = 0; x < w; ++x) {
-      s.clear();
-      engine::Counters c;
-      sp.gather(state, x, y, 0, UINT32_MAX, 0.0, true, s, c);
-      const double colour_bound = engine::carry_bound(s, cells) + 0.5 / 255.0 + slack + 1e-6;
-      const double alpha_bound = 0.5 / cells + slack + 1e-6;
-      const std::size_t i = static_cast<std::size_t>(y) * w + x;
-      bool out = std::abs(vp[i].a - exact[i].a) > alpha_bound;
-      for (int ch = 0; ch < 3; ++ch) out = out || std::abs(vp[i][ch] - exact[i][ch]) > colour_bound;
-      per_row[static_cast<std::size_t>(y)] += out;
-    }
+  return count_outside(scene, vp, exact, cells, [&](int x, int y, std::vector<engine::Sample>& s) {
+    engine::Counters c;
+    sp.gather(state, x, y, 0, UINT32_MAX, 0.0, true, s, c);
   });
-  long long n = 0;
-  for (long long v : per_row) n += v;
-  return n;
 }
 
 }  // namespace
