@@ -4,6 +4,7 @@ datasets_sources = files(
   'volume_io.cpp',
   'transfer_function.cpp',
   'memory_limit.cpp',
+  'vdb_check.cpp',
 )
 datasets_lib = static_library('vplane_datasets', datasets_sources,
   include_directories : top_inc,

@@ -26,6 +26,7 @@
 #include "datasets/atomic_file.h"
 #include "datasets/error.h"
 #include "datasets/memory_limit.h"
+#include "datasets/vdb_check.h"
 
 namespace vplane::datasets {
 
@@ -339,15 +340,16 @@ std::size_t raw_type_size(RawType t) {
 
 namespace {
 
-// Reads every grid of a .vdb file. io::Stream over an ifstream that throws on
-// any short read, rather than io::File: OpenVDB does not check its reads, so
-// a truncated file would otherwise feed it garbage sizes (seen: bad_alloc
-// and multi-gigabyte allocations); this way truncation is a clean error.
-// Bytes altered in place can still crash OpenVDB's reader; only a reader in a
-// separate process could contain that.
+// Reads every grid of a .vdb file. OpenVDB's reader allocates from the
+// file's length and count fields and decompresses into fixed buffers without
+// checking them, so check_vdb_file (vdb_check.h) first walks every record
+// io::Stream will read, with bounded reads, and names the first damaged
+// field. Then io::Stream over an ifstream that throws on any short read
+// (rather than io::File, which does not check its reads).
 openvdb::GridPtrVecPtr read_vdb_grids(const std::string& path) {
   init_openvdb();
   check_readable(path);
+  check_vdb_file(path);
   try {
     std::ifstream in(path, std::ios::binary);
     if (!in) throw InputError(path, std::string("cannot read: ") + std::strerror(errno));
@@ -381,7 +383,7 @@ Volume read_vdb(const std::string& path, const std::string& grid_name, const Rea
   for (const auto& g : *grids) {
     if (!base && g->getName() == grid_name) base = g;
     if (!list.empty()) list += ", ";
-    list += "'" + g->getName() + "'";
+    list += "'" + vdb_shown_name(g->getName()) + "'";
   }
   if (!base)
     throw InputError(path, "no grid named '" + grid_name + "' (grids in the file: " +
@@ -404,8 +406,10 @@ Volume read_vdb(const std::string& path, const std::string& grid_name, const Rea
       throw InputError(path, "grid '" + grid_name + "' is empty (no active voxels)");
     box = grid->evalActiveVoxelBoundingBox();
   }
-  const openvdb::Coord extent = box.dim();
-  const Dims dims{extent.x(), extent.y(), extent.z()};
+  // In 64 bits: a box from -2^31 to 2^31 - 1 is 2^32 wide, more than a Coord holds.
+  const openvdb::Coord lo = box.min(), hi = box.max();
+  const Dims dims{std::int64_t{hi.x()} - lo.x() + 1, std::int64_t{hi.y()} - lo.y() + 1,
+                  std::int64_t{hi.z()} - lo.z() + 1};
   check_dims(path, dims, "dense box");
 
   const openvdb::Vec3d vs = grid->voxelSize();

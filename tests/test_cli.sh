@@ -238,6 +238,22 @@ bad "render bad view" "--view" render sloth.vdb --camera ortho --view 1,0 --out 
 bad "render view parallel to up" "up" render sloth.vdb --camera ortho --view 0,1,0 --out bad.png
 bad "render bad compress" "compress" render sloth.vdb --compress w --out bad.png
 
+# splatting: an image of a finer compression frame, and its bad input.
+ok "render splat-vp frame 4" render sloth.vdb --method splat-vp --rate 8 --frame 4 --compress z --out s.png --stats s.json
+expect_stdout "render splat-vp is measured against splat-exact" "error against splat-exact"
+if /usr/bin/python3 -c "import json,sys; d=json.load(open('s.json')); sys.exit(0 if (d['width'], d['height'], d['frame'], d['zoom']) == (256, 394, 4, 2) else 1)" &&
+  oiiotool --info s.png 2>/dev/null | grep -q "256 x  394"; then
+  passed=$((passed + 1)); else fail "render splat-vp --frame 4: not a 256 x 394 image"; fi
+rm -f s.png s.json
+bad "render --frame not dividing K" "--frame" render sloth.vdb --method splat-vp --frame 3 --out bad.png
+bad "render --frame on ray casting" "--frame" render sloth.vdb --method vp --frame 4 --out bad.png
+bad "render splat-vp frame 1" "--frame" render sloth.vdb --method splat-vp --frame 1 --out bad.png
+bad "render --sigma on ray casting" "--sigma" render sloth.vdb --method exact --sigma 0.5 --out bad.png
+bad "render splat radius above 4 sigma" "radius" render sloth.vdb --method splat-exact --sigma 0.2 --radius 1.5 --out bad.png
+bad "render splat eye inside the volume" "eye" render sloth.vdb --method splat-exact --camera persp --eye 64,98,64 --target 64,98,128 --size 16x16 --out bad.png
+bad "projection bad --frames-rate" "--frames-rate" projection --frames-rate 10 --out pj
+bad "progressive splat method" "--method" progressive --phantom sloth --method splat-vp --out pg
+
 # protocol: the four-step exploration on a small volume, and its bad input.
 cat > proto.json <<'JSON'
 {"volume": "sloth.vdb", "camera": "ortho-z", "rate": 8, "runs": 2,
@@ -261,6 +277,14 @@ done
 # sb and sb-array equal exact at every step; vp's error is small.
 if awk -F, '/^#/ || $1 == "step" { next } ($2 == "sb" || $2 == "sb-array") && $11 > 2e-6 { bad = 1 } $2 == "vp" && $11 > 0.1 { bad = 1 } END { exit bad }' demo/steps.csv; then
   passed=$((passed + 1)); else fail "protocol: errors against exact too large: $(cat demo/steps.csv)"; fi
+# The protocol runner takes the splatting methods and measures splat-vp
+# against splat-exact: within the bound at every step.
+sed 's/"methods": \["vp", "sb", "sb-array", "exact"\]/"methods": ["splat-vp", "vp"]/; s/"runs": 2/"runs": 1/' proto.json >sproto.json
+ok "protocol with splatting" protocol sproto.json --out sdemo 2>/dev/null
+if awk -F, '/^#/ || $1 == "step" { next } $2 == "splat-vp" { n++; if ($11 > 0.1 || $17 != "0") bad = 1 } END { exit bad || n != 4 }' sdemo/steps.csv &&
+  [ -s sdemo/refinement-splat-vp.png ] && [ -s sdemo/refinement-splat-vp-error.png ]; then
+  passed=$((passed + 1)); else fail "protocol with splatting: $(cat sdemo/steps.csv)"; fi
+rm -rf sdemo sproto.json
 rm -rf demo proto.json
 bad_protocol() {  # NAME MUST_NAME JSON
   printf '%s' "$3" >p.json
@@ -350,9 +374,12 @@ bad "scaling bad scale" "--scales" scaling --scales 0 --out .
 bad "scaling bad rates" "--rates" scaling --rates 1 --out .
 bad "scaling missing directory" "no/dir" scaling --out no/dir
 
-# A damaged .vdb whose length field makes OpenVDB's reader allocate a huge
-# string (found by fuzzing): one error line, no crash.
+# A damaged .vdb whose length field would make OpenVDB's reader allocate a
+# huge string (found by fuzzing): the structure check (datasets/vdb_check.h)
+# refuses it first, with one error line naming the file and the field.
 bad "vdb damaged length field" "damaged_length.vdb" info "$data/damaged_length.vdb"
+bad "vdb damaged length field named" "grid descriptor 1: instance parent name length 1885405184 exceeds" \
+  info "$data/damaged_length.vdb"
 
 # Resource limits: --max-memory on every command, volumes of 2^31 voxels and
 # more refused by size or by memory before anything is allocated (a 2 GiB

@@ -15,6 +15,7 @@
 #include <filesystem>
 #include <fstream>
 #include <functional>
+#include <iterator>
 #include <limits>
 #include <random>
 #include <string>
@@ -23,9 +24,11 @@
 #include <nlohmann/json.hpp>
 #include <openvdb/openvdb.h>
 #include <openvdb/io/File.h>
+#include <openvdb/io/Stream.h>
 
 #include "datasets/atomic_file.h"
 #include "datasets/error.h"
+#include "datasets/vdb_check.h"
 #include "datasets/volume_io.h"
 
 namespace fs = std::filesystem;
@@ -252,6 +255,225 @@ TEST_F(VolumeIo, VdbGridNames) {
   write_vdb(path("a.vdb"), Volume(Dims{2, 2, 2}, 1.0f), "alpha");
   EXPECT_EQ(vdb_grid_names(path("a.vdb")), std::vector<std::string>{"alpha"});
   expect_input_error([&] { vdb_grid_names(path("nope.vdb")); }, {path("nope.vdb")});
+}
+
+// ---- .vdb structure check (datasets/vdb_check.h) -------------------------------
+
+namespace {
+
+std::string source_root() {
+  if (const char* root = std::getenv("VPLANE_SOURCE_ROOT")) return root;
+  return (fs::path(__FILE__).parent_path().parent_path()).string();
+}
+
+std::vector<unsigned char> file_bytes(const std::string& file) {
+  std::ifstream in(file, std::ios::binary);
+  return std::vector<unsigned char>(std::istreambuf_iterator<char>(in), {});
+}
+
+template <class T>
+void put(std::vector<unsigned char>& bytes, std::size_t at, T value) {
+  ASSERT_LE(at + sizeof(T), bytes.size());
+  std::memcpy(bytes.data() + at, &value, sizeof(T));
+}
+
+template <class T>
+T read_at(const std::vector<unsigned char>& bytes, std::size_t at) {
+  T value{};
+  if (at + sizeof(T) <= bytes.size()) std::memcpy(&value, bytes.data() + at, sizeof(T));
+  return value;
+}
+
+std::size_t find_text(const std::vector<unsigned char>& bytes, const std::string& text) {
+  const auto it = std::search(bytes.begin(), bytes.end(), text.begin(), text.end());
+  return it == bytes.end() ? std::string::npos : static_cast<std::size_t>(it - bytes.begin());
+}
+
+void write_grids(const std::string& file, const openvdb::GridPtrVec& grids,
+                 std::uint32_t compression = openvdb::io::COMPRESS_BLOSC | openvdb::io::COMPRESS_ACTIVE_MASK) {
+  openvdb::initialize();
+  openvdb::io::File f(file);
+  f.setCompression(compression);
+  f.write(grids);
+  f.close();
+}
+
+template <class GridT>
+typename GridT::Ptr small_grid(const std::string& name, typename GridT::ValueType value) {
+  auto g = GridT::create();
+  g->setName(name);
+  for (int i = 0; i < 40; ++i) g->tree().setValue(openvdb::Coord(i % 9, i / 9, i % 3), value);
+  g->tree().setValue(openvdb::Coord(4100, 0, 0), value);  // a second root child
+  return g;
+}
+
+}  // namespace
+
+// Every file vplane and OpenVDB write passes, and reads back: write_vdb's
+// files, each compression, half floats, other value types, instances, a
+// frustum transform, a stream without grid offsets and the committed files.
+TEST_F(VolumeIo, VdbCheckPassesWrittenFiles) {
+  const Volume v = awkward_volume(Dims{20, 20, 20}, glm::dvec3(1.0));
+  write_vdb(path("v.vdb"), v, "density", WriteOptions{air_value, "a description"});
+  EXPECT_NO_THROW(check_vdb_file(path("v.vdb")));
+  write_vdb(path("scaled.vdb"), Volume(Dims{3, 5, 7}, 2.0f, glm::dvec3(0.5, 1, 2)));
+  EXPECT_NO_THROW(check_vdb_file(path("scaled.vdb")));
+  write_vdb(path("air.vdb"), Volume(Dims{4, 4, 4}, air_value));
+  EXPECT_NO_THROW(check_vdb_file(path("air.vdb")));
+
+  using openvdb::io::COMPRESS_ACTIVE_MASK;
+  using openvdb::io::COMPRESS_BLOSC;
+  using openvdb::io::COMPRESS_ZIP;
+  for (std::uint32_t c : {0u, std::uint32_t(COMPRESS_ZIP), std::uint32_t(COMPRESS_ACTIVE_MASK),
+                          std::uint32_t(COMPRESS_ZIP | COMPRESS_ACTIVE_MASK),
+                          std::uint32_t(COMPRESS_BLOSC), std::uint32_t(COMPRESS_BLOSC | COMPRESS_ACTIVE_MASK)}) {
+    for (bool as_half : {false, true}) {
+      SCOPED_TRACE("compression " + std::to_string(c) + (as_half ? ", half" : ""));
+      auto g = small_grid<openvdb::FloatGrid>("density", 1.5f);
+      g->setSaveFloatAsHalf(as_half);
+      g->tree().setValueOff(openvdb::Coord(2, 2, 2), 7.0f);  // an inactive non-background value
+      write_grids(path("c.vdb"), {g}, c);
+      EXPECT_NO_THROW(check_vdb_file(path("c.vdb")));
+      EXPECT_NO_THROW(read_vdb(path("c.vdb")));
+    }
+  }
+
+  write_grids(path("types.vdb"),
+              {small_grid<openvdb::DoubleGrid>("d", 2.0), small_grid<openvdb::Int32Grid>("i", 3),
+               small_grid<openvdb::Int64Grid>("l", 4), small_grid<openvdb::Vec3SGrid>("s", openvdb::Vec3s(1, 2, 3)),
+               small_grid<openvdb::Vec3DGrid>("vd", openvdb::Vec3d(1, 2, 3)),
+               small_grid<openvdb::Vec3IGrid>("vi", openvdb::Vec3i(1, 2, 3)),
+               small_grid<openvdb::FloatGrid>("density", 1.0f)});
+  EXPECT_NO_THROW(check_vdb_file(path("types.vdb")));
+  EXPECT_EQ(read_vdb(path("types.vdb")).dims(), (Dims{4101, 5, 3}));
+
+  // An instance: a second grid sharing the first one's tree.
+  auto base = small_grid<openvdb::FloatGrid>("density", 1.0f);
+  auto copy = base->copyGrid();
+  copy->setName("copy");
+  copy->setTransform(openvdb::math::Transform::createFrustumTransform(
+      openvdb::BBoxd(openvdb::Vec3d(0), openvdb::Vec3d(10)), 0.5, 2.0, 1.0));
+  write_grids(path("instance.vdb"), {base, copy});
+  EXPECT_NO_THROW(check_vdb_file(path("instance.vdb")));
+  EXPECT_EQ(vdb_grid_names(path("instance.vdb")), (std::vector<std::string>{"density", "copy"}));
+
+  // io::Stream writes no grid offsets.
+  {
+    std::ofstream out(path("stream.vdb"), std::ios::binary);
+    openvdb::io::Stream(out).write(openvdb::GridCPtrVec{small_grid<openvdb::FloatGrid>("density", 1.0f)});
+  }
+  EXPECT_NO_THROW(check_vdb_file(path("stream.vdb")));
+  EXPECT_EQ(read_vdb(path("stream.vdb")).dims(), (Dims{4101, 5, 3}));
+
+  EXPECT_NO_THROW(check_vdb_file(source_root() + "/tests/data/int32_grid.vdb"));
+  const std::string damaged = source_root() + "/tests/data/damaged_length.vdb";
+  expect_input_error([&] { read_vdb(damaged); },
+                     {damaged, "grid descriptor 1: instance parent name length 1885405184 exceeds"});
+
+  auto bools = openvdb::BoolGrid::create(false);
+  bools->setName("mask");
+  bools->tree().setValue(openvdb::Coord(1, 2, 3), true);
+  write_grids(path("bool.vdb"), {bools});
+  expect_input_error([&] { check_vdb_file(path("bool.vdb")); },
+                     {path("bool.vdb"), "grid 1 ('mask'): holds bool values; vplane reads float grids only"});
+}
+
+// A small valid file cut at every length: always an InputError that says so,
+// never a crash and never another exception.
+TEST_F(VolumeIo, VdbCheckRefusesEveryTruncation) {
+  Volume v(Dims{3, 3, 3}, 1.0f);
+  v.at(1, 1, 1) = air_value;
+  write_vdb(path("full.vdb"), v);
+  const auto bytes = file_bytes(path("full.vdb"));
+  ASSERT_LT(bytes.size(), 16384u);  // mostly the two 4096-byte masks of the top node
+  for (std::size_t cut = 0; cut < bytes.size(); ++cut) {
+    SCOPED_TRACE("cut at " + std::to_string(cut));
+    write_bytes("cut.vdb", std::vector<unsigned char>(bytes.begin(), bytes.begin() + static_cast<std::ptrdiff_t>(cut)));
+    expect_input_error([&] { read_vdb(path("cut.vdb")); }, {path("cut.vdb"), "truncated"});
+  }
+  EXPECT_NO_THROW(read_vdb(path("full.vdb")));
+}
+
+// Damaged fields are refused by name before OpenVDB sees them.
+TEST_F(VolumeIo, VdbCheckNamesTheDamagedField) {
+  write_vdb(path("ok.vdb"), Volume(Dims{4, 4, 4}, 1.0f));
+  const auto ok = file_bytes(path("ok.vdb"));
+  // Header: magic 8, version 4, library 4 + 4, offsets flag 1, UUID 36; then
+  // the file metadata count, the grid count and the first descriptor.
+  constexpr std::size_t grid_count = 61, name_length = 65;
+  ASSERT_EQ(read_at<std::int32_t>(ok, grid_count), 1);
+  ASSERT_EQ(read_at<std::uint32_t>(ok, name_length), 7u);  // "density"
+  const std::size_t type_at = name_length + 4 + 7;
+  const auto type_length = read_at<std::uint32_t>(ok, type_at);
+  const std::size_t offsets = type_at + 4 + type_length + 4;  // after an empty instance parent
+  const std::size_t dims_meta = find_text(ok, "vplane_dims");
+  const std::size_t map = find_text(ok, "UniformScaleMap");
+  ASSERT_NE(dims_meta, std::string::npos);
+  ASSERT_NE(map, std::string::npos);
+  const std::size_t topology = map + 15 + 120;  // the map's name and its five Vec3d
+  ASSERT_EQ(read_at<std::int32_t>(ok, topology), 1);  // buffer count
+  const auto block = static_cast<std::size_t>(read_at<std::int64_t>(ok, offsets + 8));
+  ASSERT_EQ(read_at<std::uint8_t>(ok, block + 64), 0u);  // leaf: mask, flag, then the chunk size
+
+  auto expect_damage = [&](const std::string& name, auto patch, const std::vector<std::string>& fragments) {
+    SCOPED_TRACE(name);
+    auto bytes = ok;
+    patch(bytes);
+    write_bytes(name, bytes);
+    std::vector<std::string> all = {path(name)};
+    all.insert(all.end(), fragments.begin(), fragments.end());
+    expect_input_error([&] { check_vdb_file(path(name)); }, all);
+    expect_input_error([&] { read_vdb(path(name)); }, all);
+  };
+  expect_damage("name.vdb", [&](auto& b) { put<std::uint32_t>(b, name_length, 1500000000u); },
+                {"grid descriptor 1: name length 1500000000 exceeds the", "bytes left in the file"});
+  expect_damage("count.vdb", [&](auto& b) { put<std::int32_t>(b, grid_count, 0x7fffffff); },
+                {"grid count 2147483647"});
+  expect_damage("negative.vdb", [&](auto& b) { put<std::int32_t>(b, grid_count, -1); },
+                {"grid count -1 is negative"});
+  expect_damage("end.vdb", [&](auto& b) { put<std::int64_t>(b, offsets + 16, std::int64_t(ok.size()) + 1000); },
+                {"grid descriptor 1: end position", "outside the file"});
+  expect_damage("block.vdb", [&](auto& b) { put<std::int64_t>(b, offsets + 8, std::int64_t(ok.size()) + 1000); },
+                {"grid descriptor 1: block position"});
+  expect_damage("gridpos.vdb", [&](auto& b) { put<std::int64_t>(b, offsets, 1 << 30); },
+                {"grid descriptor 1: grid position 1073741824"});
+  expect_damage("metasize.vdb", [&](auto& b) { put<std::uint32_t>(b, dims_meta + 11 + 4 + 5, 0x7fffffffu); },
+                {"metadata 'vplane_dims' (vec3i): value size 2147483647 exceeds"});
+  expect_damage("metafixed.vdb", [&](auto& b) { put<std::uint32_t>(b, dims_meta + 11 + 4 + 5, 8u); },
+                {"metadata 'vplane_dims' (vec3i): value size 8 for a vec3i (expected 12)"});
+  expect_damage("map.vdb", [&](auto& b) { b[map] = 'X'; }, {"unknown map type 'XniformScaleMap'"});
+  expect_damage("children.vdb", [&](auto& b) { put<std::uint32_t>(b, topology + 12, 0xffffffffu); },
+                {"root child count 4294967295", "block position"});
+  expect_damage("tiles.vdb", [&](auto& b) { put<std::uint32_t>(b, topology + 8, 0x10000000u); },
+                {"root tile count 268435456"});
+  expect_damage("chunk.vdb", [&](auto& b) { put<std::int64_t>(b, block + 65, std::int64_t(1) << 40); },
+                {"leaf buffer 1: chunk size 1099511627776 exceeds"});
+  expect_damage("raw.vdb", [&](auto& b) { put<std::int64_t>(b, block + 65, -4); },
+                {"leaf buffer 1: uncompressed chunk of 4 bytes for 256 bytes of values"});
+  expect_damage("magic.vdb", [&](auto& b) { b[0] = 'X'; }, {"not an OpenVDB file"});
+  expect_damage("version.vdb", [&](auto& b) { put<std::uint32_t>(b, 8, 300u); },
+                {"file format version 300 is not supported"});
+}
+
+// OpenVDB reads half floats by the grid's metadata "is_saved_as_half_float",
+// not by the descriptor's type suffix, and so does the check: without that
+// entry a half-float file is damaged, and the check (not OpenVDB) says so.
+TEST_F(VolumeIo, VdbCheckTakesHalfFloatsFromTheMetadata) {
+  auto g = small_grid<openvdb::FloatGrid>("density", 1.5f);
+  g->setSaveFloatAsHalf(true);
+  write_grids(path("half.vdb"), {g}, openvdb::io::COMPRESS_ACTIVE_MASK);
+  EXPECT_NO_THROW(read_vdb(path("half.vdb")));
+  auto bytes = file_bytes(path("half.vdb"));
+  const std::size_t at = find_text(bytes, "is_saved_as_half_float");
+  ASSERT_NE(at, std::string::npos);
+  bytes[at] = 'X';  // another name: full floats for OpenVDB
+  write_bytes("renamed.vdb", bytes);
+  try {
+    read_vdb(path("renamed.vdb"));
+    ADD_FAILURE() << "no InputError";
+  } catch (const InputError& e) {
+    EXPECT_NE(std::string(e.what()).find("grid 1 ('density')"), std::string::npos) << e.what();
+  }
 }
 
 // ---- Raw + sidecar -----------------------------------------------------------
