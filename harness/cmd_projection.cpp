@@ -71,7 +71,8 @@ int cmd_projection(Args& args) {
   pc.rate = static_cast<int>(args.get_int("frames-rate", 16, 8, 64));
   if (pc.rate % 4 != 0)
     throw datasets::InputError(args.command(), "--frames-rate must be a multiple of 4 (frames KF, KF/2, KF/4)");
-  const std::string out = results_dir(args.get_or("out", "projection"));
+  const std::string out =
+      args.get("out") ? *args.get("out") : (fs::path(results_dir("")) / "projection").string();
   const bool images = !args.flag("no-images");
   {
     std::error_code ec;
