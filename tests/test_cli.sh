@@ -238,12 +238,14 @@ bad "render bad view" "--view" render sloth.vdb --camera ortho --view 1,0 --out 
 bad "render view parallel to up" "up" render sloth.vdb --camera ortho --view 0,1,0 --out bad.png
 bad "render bad compress" "compress" render sloth.vdb --compress w --out bad.png
 
-# splatting: an image of a finer compression frame, and its bad input.
-ok "render splat-vp frame 4" render sloth.vdb --method splat-vp --rate 8 --frame 4 --compress z --out s.png --stats s.json
+# splatting: an image of a finer compression frame, and its bad input (on
+# the sloth halved along x and y: splatting is slow under the sanitizers).
+ok "compress for splatting" compress --axis y sloth_x.raw --out small.vdb
+ok "render splat-vp frame 4" render small.vdb --method splat-vp --rate 8 --frame 4 --compress z --out s.png --stats s.json
 expect_stdout "render splat-vp is measured against splat-exact" "error against splat-exact"
-if /usr/bin/python3 -c "import json,sys; d=json.load(open('s.json')); sys.exit(0 if (d['width'], d['height'], d['frame'], d['zoom']) == (256, 394, 4, 2) else 1)" &&
-  oiiotool --info s.png 2>/dev/null | grep -q "256 x  394"; then
-  passed=$((passed + 1)); else fail "render splat-vp --frame 4: not a 256 x 394 image"; fi
+if /usr/bin/python3 -c "import json,sys; d=json.load(open('s.json')); sys.exit(0 if (d['width'], d['height'], d['frame'], d['zoom']) == (128, 198, 4, 2) else 1)" &&
+  oiiotool --info s.png 2>/dev/null | grep -q "128 x  198"; then
+  passed=$((passed + 1)); else fail "render splat-vp --frame 4: not a 128 x 198 image"; fi
 rm -f s.png s.json
 bad "render --frame not dividing K" "--frame" render sloth.vdb --method splat-vp --frame 3 --out bad.png
 bad "render --frame on ray casting" "--frame" render sloth.vdb --method vp --frame 4 --out bad.png
@@ -279,12 +281,20 @@ if awk -F, '/^#/ || $1 == "step" { next } ($2 == "sb" || $2 == "sb-array") && $1
   passed=$((passed + 1)); else fail "protocol: errors against exact too large: $(cat demo/steps.csv)"; fi
 # The protocol runner takes the splatting methods and measures splat-vp
 # against splat-exact: within the bound at every step.
-sed 's/"methods": \["vp", "sb", "sb-array", "exact"\]/"methods": ["splat-vp", "vp"]/; s/"runs": 2/"runs": 1/' proto.json >sproto.json
+cat > sproto.json <<'JSON'
+{"volume": "small.vdb", "camera": "ortho-z", "rate": 8, "runs": 1,
+ "methods": ["splat-vp", "splat-exact"],
+ "steps": [
+  {"name": "initial", "op": "render", "compress": {"axis": "z", "factor": 2}},
+  {"name": "reduction", "op": "reduce", "classes": ["skin", "fat"], "region": [0, 30, 64, 70], "factor": 0.0},
+  {"name": "intensification", "op": "intensify", "classes": ["heart"], "region": [15, 35, 50, 65], "factor": 3.0},
+  {"name": "refinement", "op": "refine", "region": [15, 35, 50, 65], "depth": [0, 40], "to": "full"}]}
+JSON
 ok "protocol with splatting" protocol sproto.json --out sdemo 2>/dev/null
 if awk -F, '/^#/ || $1 == "step" { next } $2 == "splat-vp" { n++; if ($11 > 0.1 || $17 != "0") bad = 1 } END { exit bad || n != 4 }' sdemo/steps.csv &&
   [ -s sdemo/refinement-splat-vp.png ] && [ -s sdemo/refinement-splat-vp-error.png ]; then
   passed=$((passed + 1)); else fail "protocol with splatting: $(cat sdemo/steps.csv)"; fi
-rm -rf sdemo sproto.json
+rm -rf sdemo sproto.json small.vdb
 rm -rf demo proto.json
 bad_protocol() {  # NAME MUST_NAME JSON
   printf '%s' "$3" >p.json
