@@ -114,6 +114,16 @@ Refinement Renderer::whole(int level) const {
   return r;
 }
 
+Bytes plane_bytes(const VirtualPlane* plane, const std::vector<RayEnd>& ends) {
+  Bytes b;
+  if (plane) {
+    const PlaneBytes pb = plane->bytes();
+    b.parts = {{"cells", pb.cells}, {"samples", pb.samples}, {"index", pb.index}};
+  }
+  b.parts.emplace_back("ray ends", ends.capacity() * sizeof(RayEnd));
+  return b;
+}
+
 void refined_segments(const Scene& scene, const SceneState& before, const Refinement& r, int x, int y,
                       std::uint32_t end, std::vector<KeySpan>& out) {
   out.clear();

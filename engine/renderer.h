@@ -159,6 +159,9 @@ struct KeySpan {
 void refined_segments(const Scene& scene, const SceneState& before, const Refinement& r, int x, int y,
                       std::uint32_t end, std::vector<KeySpan>& out);
 
+// The bytes of a virtual plane and its ray ends, as vp and splat-vp report them.
+Bytes plane_bytes(const VirtualPlane* plane, const std::vector<RayEnd>& ends);
+
 // Resumable rays on a virtual plane (vp, splat-vp): a ray that stopped by
 // early termination at `end` is continued if its pixel's transmittance is
 // back above the scene's threshold; walk(from, log_t, out) appends the

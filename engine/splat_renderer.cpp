@@ -199,12 +199,7 @@ class SplatVpRenderer final : public SplatBase {
   }
 
   Bytes bytes() const override {
-    Bytes b;
-    if (plane_) {
-      const PlaneBytes pb = plane_->bytes();
-      b.parts = {{"cells", pb.cells}, {"samples", pb.samples}, {"index", pb.index}};
-    }
-    b.parts.emplace_back("ray ends", ends_.capacity() * sizeof(RayEnd));
+    Bytes b = plane_bytes(plane_ ? &*plane_ : nullptr, ends_);
     b.parts.emplace_back("voxels", splat_->bytes());
     return b;
   }

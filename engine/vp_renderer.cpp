@@ -80,12 +80,7 @@ class VpRenderer final : public Renderer {
   std::vector<glm::vec4> image() const override { return plane_ ? plane_->image() : std::vector<glm::vec4>{}; }
 
   Bytes bytes() const override {
-    Bytes b;
-    if (plane_) {
-      const PlaneBytes pb = plane_->bytes();
-      b.parts = {{"cells", pb.cells}, {"samples", pb.samples}, {"index", pb.index}};
-    }
-    b.parts.emplace_back("ray ends", ends_.capacity() * sizeof(RayEnd));
+    Bytes b = plane_bytes(plane_ ? &*plane_ : nullptr, ends_);
     return b;
   }
 
