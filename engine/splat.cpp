@@ -19,6 +19,7 @@ namespace vplane::engine {
 namespace {
 
 constexpr int table_size = 1024;
+constexpr std::size_t max_levels = 17;  // Scene's limit
 // Any descendant's centre lies inside its ancestor voxel (less than half a
 // voxel from its centre on each axis), and its support is no larger than
 // the ancestor's: a ray farther than radius + sqrt(3)/2 from an ancestor
@@ -42,10 +43,17 @@ struct Splatter::Walk {
   std::uint32_t next = 0;
   std::vector<Sample>* out;
   Counters* counters;
+  // Per level, what every voxel of the walk shares: the ray's direction in
+  // the level's voxel units, its squared length, and the footprint's
+  // divisor (the ray's length through one voxel over the finest step and
+  // the transfer function's unit distance).
+  std::array<glm::dvec3, max_levels> e;
+  std::array<double, max_levels> ee, per_voxel;
 };
 
 Splatter::Splatter(const Scene& scene, int base, const SplatOptions& o) : scene_(scene), base_(base), options_(o) {
-  if (base < 0 || base >= scene.levels()) throw std::invalid_argument("splatting: no such base level");
+  if (base < 0 || base >= scene.levels() || static_cast<std::size_t>(base) >= max_levels)
+    throw std::invalid_argument("splatting: no such base level");
   if (o.zoom < 1 || o.zoom > 16) throw std::invalid_argument("splatting: zoom must be in 1..16");
   if (!(o.sigma > 0.05 && o.sigma < 8.0)) throw std::invalid_argument("splatting: sigma must be in (0.05, 8) voxels");
   if (!(o.radius >= 0.5 && o.radius <= 4.0 * o.sigma + 1e-9 && o.radius < 16.0))
@@ -211,21 +219,20 @@ double Splatter::footprint(double d2) const {
   return table_[i] + f * (table_[i + 1] - table_[i]);
 }
 
-double Splatter::distance2(const Ray& ray, int level, const std::array<std::int64_t, 3>& i) const {
+double Splatter::distance2(const Walk& w, int level, const std::array<std::int64_t, 3>& i) const {
   // In the voxel's own units (the level's voxel size per axis), the ray is
   // u0 + t e; the squared distance from the centre is that of the closest
   // point.
-  const glm::dvec3& h = levels_[static_cast<std::size_t>(level)]->h;
-  const glm::dvec3 c = (glm::dvec3(static_cast<double>(i[0]), static_cast<double>(i[1]), static_cast<double>(i[2])) + 0.5) * h;
-  const glm::dvec3 u0 = (ray.origin - c) / h, e = ray.dir / h;
-  const double t = -glm::dot(u0, e) / glm::dot(e, e);
+  const auto l = static_cast<std::size_t>(level);
+  const glm::dvec3 u0 = (w.ray.origin - centre(level, i)) / levels_[l]->h;
+  const glm::dvec3& e = w.e[l];
+  const double t = -glm::dot(u0, e) / w.ee[l];
   const glm::dvec3 p = u0 + t * e;
   return glm::dot(p, p);
 }
 
 std::uint32_t Splatter::key(const Ray& ray, const Voxel& v) const {
-  const glm::dvec3& h = levels_[static_cast<std::size_t>(v.level)]->h;
-  const glm::dvec3 c = (glm::dvec3(static_cast<double>(v.index[0]), static_cast<double>(v.index[1]), static_cast<double>(v.index[2])) + 0.5) * h;
+  const glm::dvec3 c = centre(v.level, v.index);
   const double k = std::floor(glm::dot(c - ray.origin, ray.dir) / scene_.step_world());
   return k <= 0.0 ? 0u : k >= double(INT32_MAX) ? static_cast<std::uint32_t>(INT32_MAX) : static_cast<std::uint32_t>(k);
 }
@@ -279,6 +286,11 @@ RayEnd Splatter::gather(const SceneState& state, int x, int y, std::uint32_t fro
   w.terminate = terminate;
   w.out = &out;
   w.counters = &counters;
+  for (std::size_t l = 0; l < levels_.size(); ++l) {
+    w.e[l] = w.ray.dir / levels_[l]->h;
+    w.ee[l] = glm::dot(w.e[l], w.e[l]);
+    w.per_voxel[l] = glm::length(w.e[l]) * scene_.camera().voxel() * scene_.tf().unit_distance();
+  }
   // The levels this pixel can sample: their slice boxes bound the walk.
   bool refined = scene_.factor(w.pixel_level) < scene_.factor(base_);
   std::uint32_t used = 1u << base_ | 1u << w.pixel_level;
@@ -342,7 +354,7 @@ void Splatter::visit(Walk& w, int level, const std::array<std::int64_t, 3>& inde
   if (w.stopped || id >= w.hi) return;
   const std::uint32_t span = static_cast<std::uint32_t>(levels_[static_cast<std::size_t>(level)]->subtree);
   if (id + span <= w.from) return;
-  const double d2 = distance2(w.ray, level, index);
+  const double d2 = distance2(w, level, index);
   const double reach = options_.radius + (level > 0 ? descendant_reach : 0.0);
   if (d2 >= reach * reach) return;
   // The pixel's own level first, then the refinements in order (as
@@ -385,7 +397,7 @@ void Splatter::expand(Walk& w, int level, const std::array<std::int64_t, 3>& ind
         const auto cid = static_cast<std::uint32_t>(id + 1 + digit * f.subtree);
         if (level - 1 > to) {
           const double reach = options_.radius + descendant_reach;
-          if (cid + f.subtree > w.from && distance2(w.ray, level - 1, k) < reach * reach)
+          if (cid + f.subtree > w.from && distance2(w, level - 1, k) < reach * reach)
             expand(w, level - 1, k, cid, to, refinement, pixel_level_done);
         } else {
           visit(w, level - 1, k, cid, refinement, pixel_level_done);
@@ -403,8 +415,7 @@ void Splatter::leaf(Walk& w, int level, const std::array<std::int64_t, 3>& i, st
   if (!(v.opacity > 0.0f)) return;
   // Footprint times the ray's length through one voxel, in finest steps
   // over the transfer function's unit distance.
-  const glm::dvec3 e = w.ray.dir / lv.h;
-  const double weight = k2 / (glm::length(e) * scene_.camera().voxel() * scene_.tf().unit_distance());
+  const double weight = k2 / w.per_voxel[static_cast<std::size_t>(level)];
   Sample s;
   s.colour = colour(level, i, v);
   s.class_id = v.class_id;

@@ -140,7 +140,7 @@ class Splatter {
   void expand(Walk& w, int level, const std::array<std::int64_t, 3>& index, std::uint32_t id, int to,
               std::size_t refinement, bool pixel_level_done) const;
   void leaf(Walk& w, int level, const std::array<std::int64_t, 3>& index, std::uint32_t id, double d2) const;
-  double distance2(const Ray& ray, int level, const std::array<std::int64_t, 3>& index) const;
+  double distance2(const Walk& w, int level, const std::array<std::int64_t, 3>& index) const;
 
   const Scene& scene_;
   int base_;
