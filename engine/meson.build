@@ -3,6 +3,7 @@ engine_sources = files(
   'search_path.cpp',
   'tool_math.cpp',
   'virtual_plane.cpp',
+  'run_plane.cpp',
   'camera.cpp',
   'scene.cpp',
   'renderer.cpp',

@@ -9,12 +9,18 @@
 #include <numeric>
 #include <stdexcept>
 
+#include "engine/plane_impl.h"
 #include "engine/tool_math.h"
 
 namespace vplane::engine {
 
 std::string_view layout_name(Layout l) { return l == Layout::faithful ? "faithful" : "compact"; }
 std::string_view policy_name(Policy p) { return p == Policy::carry ? "carry" : "paper"; }
+
+void plane_detail::check_factor(double factor) {
+  if (!(factor >= 0.0) || !std::isfinite(factor))
+    throw std::invalid_argument("virtual plane: opacity factor must be finite and >= 0");
+}
 
 EditStats& EditStats::operator+=(const EditStats& o) {
   pixels += o.pixels;
@@ -55,10 +61,9 @@ double carry_bound(std::span<const Sample> samples, int cells) {
 
 namespace {
 
-constexpr std::uint16_t no_slot = 0xFFFF;
+using plane_detail::max_sample_id;
+using plane_detail::no_slot;
 constexpr std::uint32_t no_sample = UINT32_MAX;
-// The faithful cell stores the depth key in the paper's int object_num.
-constexpr std::uint32_t max_sample_id = INT32_MAX;
 
 // What both layouts keep per pixel besides their cells.
 struct PixelBase {
@@ -274,31 +279,6 @@ void pick(PathKind kind, bool take, int m, int r, std::vector<int>& out) {
 
 }  // namespace
 
-// ---------------------------------------------------------------------------
-struct VirtualPlane::Impl {
-  virtual ~Impl() = default;
-  explicit Impl(const PlaneConfig& c) : config(c), path(c.rate, c.path) {}
-  PlaneConfig config;
-  SearchPath path;
-
-  virtual std::size_t fill(int x, int y, std::span<const Sample> s) = 0;
-  virtual EditStats set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> e) = 0;
-  virtual EditStats set_opacities_at(int x, int y, std::span<const std::pair<std::size_t, double>> e) = 0;
-  virtual EditStats refine(int x, int y, std::span<const Replacement> r) = 0;
-  virtual EditStats insert(int x, int y, std::span<const Sample> s) = 0;
-  virtual std::unique_ptr<Impl> clone() const = 0;
-  virtual EditStats scale_opacity(const Selection& sel, double factor) = 0;
-  virtual glm::vec4 pixel(int x, int y) const = 0;
-  virtual bool allocated(int x, int y) const = 0;
-  virtual int filled(int x, int y) const = 0;
-  virtual double log_t(int x, int y) const = 0;
-  virtual std::span<const SampleRecord> samples(int x, int y) const = 0;
-  virtual std::int64_t cell_owner(int x, int y, int c) const = 0;
-  virtual PlaneBytes bytes() const = 0;
-  virtual std::size_t allocated_pixels() const = 0;
-  virtual std::string validate() const = 0;
-};
-
 namespace {
 
 template <class L>
@@ -394,33 +374,44 @@ class PlaneT final : public VirtualPlane::Impl {
 
   EditStats scale_opacity(const Selection& sel, double factor) override {
     EditStats st;
-    if (!(factor >= 0.0) || !std::isfinite(factor))
-      throw std::invalid_argument("virtual plane: opacity factor must be finite and >= 0");
+    plane_detail::check_factor(factor);
     if (sel.mask && sel.mask->size() != static_cast<std::size_t>(config.width) * config.height)
       throw std::invalid_argument("virtual plane: the selection mask must have one entry per pixel");
     const int x0 = std::max(sel.x0, 0), y0 = std::max(sel.y0, 0);
     const int x1 = std::min(sel.x1, config.width), y1 = std::min(sel.y1, config.height);
-    std::vector<std::pair<std::size_t, double>> edits;
     for (int y = y0; y < y1; ++y)
       for (int x = x0; x < x1; ++x) {
         const std::size_t pi = static_cast<std::size_t>(y) * config.width + x;
         if (sel.mask && !(*sel.mask)[pi]) continue;
         Pixel* p = pixels_[pi].get();
         if (!p) continue;
-        edits.clear();
-        // Samples are sorted by id: find the depth range, then filter class.
-        auto lo = std::lower_bound(p->samples.begin(), p->samples.end(), sel.id_lo,
-                                   [](const SampleRecord& r, std::uint32_t v) { return r.id < v; });
-        for (auto it = lo; it != p->samples.end() && it->id <= sel.id_hi; ++it)
-          if (sel.takes_class(it->class_id))
-            edits.emplace_back(static_cast<std::size_t>(it - p->samples.begin()),
-                               std::min(1.0, factor * double(it->opacity)));
-        if (edits.empty()) continue;
         const std::size_t reopened = st.reopened;
-        edit_pixel(*p, x, y, edits, st);
+        scale(*p, x, y, sel, factor, st);
         if (st.reopened > reopened) st.continuations.push_back({x, y, path.cells() - p->filled});
       }
     return st;
+  }
+
+  EditStats scale_pixel(int x, int y, const Selection& sel, double factor) override {
+    EditStats st;
+    plane_detail::check_factor(factor);
+    if (Pixel* p = find(x, y)) scale(*p, x, y, sel, factor, st);
+    return st;
+  }
+
+  void scale(Pixel& p, int x, int y, const Selection& sel, double factor, EditStats& st) {
+    std::vector<std::pair<std::size_t, double>>& edits = scratch().edits;
+    edits.clear();
+    // Samples are sorted by id: find the depth range, then filter class.
+    auto lo = std::lower_bound(p.samples.begin(), p.samples.end(), sel.id_lo,
+                               [](const SampleRecord& r, std::uint32_t v) { return r.id < v; });
+    for (auto it = lo; it != p.samples.end() && it->id <= sel.id_hi; ++it)
+      if (sel.takes_class(it->class_id)) {
+        const double o = std::min(1.0, factor * double(it->opacity));
+        if (static_cast<float>(o) != it->opacity)
+          edits.emplace_back(static_cast<std::size_t>(it - p.samples.begin()), o);
+      }
+    if (!edits.empty()) edit_pixel(p, x, y, edits, st);
   }
 
   EditStats refine(int x, int y, std::span<const Replacement> reps) override {
@@ -652,18 +643,7 @@ class PlaneT final : public VirtualPlane::Impl {
     return s;
   }
 
-  SampleRecord record(const Sample& s) const {
-    SampleRecord r{};
-    r.opacity = static_cast<float>(sanitize_opacity(s.opacity));
-    r.id = s.id;
-    r.rgb[0] = quantize_channel(s.colour.r);
-    r.rgb[1] = quantize_channel(s.colour.g);
-    r.rgb[2] = quantize_channel(s.colour.b);
-    r.class_id = s.class_id;
-    r.count = 0;
-    r.slot = no_slot;
-    return r;
-  }
+  static SampleRecord record(const Sample& s) { return plane_detail::record(s); }
 
   void check_xy(int x, int y) const {
     if (x < 0 || y < 0 || x >= config.width || y >= config.height)
@@ -1064,6 +1044,8 @@ VirtualPlane::VirtualPlane(const PlaneConfig& c) {
   if (c.rate < 2 || c.rate > 64) throw std::invalid_argument("virtual plane: rate must be in [2, 64]");
   if (c.layout == Layout::faithful)
     impl_ = std::make_unique<PlaneT<FaithfulLayout>>(c);
+  else if (c.path == PathKind::bayer)
+    impl_ = make_run_plane(c);
   else
     impl_ = std::make_unique<PlaneT<CompactLayout>>(c);
 }
@@ -1099,6 +1081,7 @@ EditStats VirtualPlane::intensify(int x, int y, std::uint32_t id, double o) {
 }
 EditStats VirtualPlane::refine(int x, int y, std::span<const Replacement> r) { return impl_->refine(x, y, r); }
 EditStats VirtualPlane::scale_opacity(const Selection& s, double f) { return impl_->scale_opacity(s, f); }
+EditStats VirtualPlane::scale_pixel(int x, int y, const Selection& s, double f) { return impl_->scale_pixel(x, y, s, f); }
 glm::vec4 VirtualPlane::pixel(int x, int y) const { return impl_->pixel(x, y); }
 std::vector<glm::vec4> VirtualPlane::image() const {
   std::vector<glm::vec4> img(static_cast<std::size_t>(config().width) * config().height);

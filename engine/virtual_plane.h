@@ -25,7 +25,12 @@ namespace vplane::engine {
 
 enum class Layout : std::uint8_t {
   faithful,  // the paper's Virtual_cell, links included (28 bytes a cell here)
-  compact,   // a 2-byte owner slot per cell plus a per-pixel slot table
+  // On the Bayer path: no cell storage at all. Sample j owns the path
+  // positions [cum_{j-1}, cum_j), cum kept in its record, so an edit
+  // rewrites counts, not cells (engine/run_plane.cpp). On the scan path,
+  // where a share is spread over the net, a 2-byte owner slot per cell plus
+  // a per-pixel slot table.
+  compact,
 };
 enum class Policy : std::uint8_t {
   // Default. After sample j the filled count is round(N (1 - T_j)), T_j
@@ -46,6 +51,12 @@ struct PlaneConfig {
   Layout layout = Layout::compact;
   Policy policy = Policy::carry;
   PathKind path = PathKind::bayer;
+  // Carry policy, compact layout on the Bayer path: once an edit or a
+  // refinement fills the net, the samples behind the sample that filled it
+  // own no cell and are dropped (EditStats::dropped_from names the first);
+  // the owner of the plane continues the ray from there if cells reopen.
+  // Ignored elsewhere (samples behind a full net are kept).
+  bool stop_at_full = false;
 };
 
 // The paper's cell structure, field for field (natural alignment here).
@@ -66,7 +77,10 @@ struct SampleRecord {
   std::uint8_t rgb[3];
   std::uint8_t class_id;
   std::uint16_t count;  // cells owned
-  std::uint16_t slot;   // compact layout: owner slot, 0xFFFF when none
+  // Compact layout on the scan path: owner slot, 0xFFFF when none. On the
+  // Bayer path: the cells filled up to and including this sample (its
+  // path positions are [slot - count, slot)).
+  std::uint16_t slot;
 };
 
 // Which samples a selective edit applies to: pixels in a screen rectangle
@@ -99,6 +113,9 @@ struct EditStats {
   // Whole-plane calls (scale_opacity) list the pixels to continue; the
   // per-pixel calls only count them in `reopened`.
   std::vector<Continuation> continuations;
+  // Per-pixel calls with PlaneConfig::stop_at_full: the depth key of the
+  // first sample dropped behind a full net (UINT32_MAX: none dropped).
+  std::uint32_t dropped_from = UINT32_MAX;
   EditStats& operator+=(const EditStats& o);
 };
 
@@ -112,7 +129,8 @@ struct PlaneBytes {
   std::size_t cells = 0;    // cell storage
   std::size_t samples = 0;  // sample records
   std::size_t index = 0;    // pixel table, slot tables, bookkeeping
-  std::size_t total() const { return cells + samples + index; }
+  std::size_t spare = 0;    // held but unused: capacity, freed blocks, chunk ends
+  std::size_t total() const { return cells + samples + index + spare; }
 };
 
 class VirtualPlane {
@@ -153,6 +171,11 @@ class VirtualPlane {
   // Selective edit: every selected sample gets O' = min(1, factor * O)
   // (factor < 1 reduces, > 1 intensifies), as one call.
   EditStats scale_opacity(const Selection& selection, double factor);
+  // The same on one pixel, which the caller has found inside its region:
+  // the selection's classes and depth range are tested inside the plane's
+  // own pass (its rectangle and mask are not looked at). A pixel that holds
+  // no sample the selection can take costs O(1).
+  EditStats scale_pixel(int x, int y, const Selection& selection, double factor);
 
   // Pixel colour = mean of the cells' colours, alpha = filled / N.
   glm::vec4 pixel(int x, int y) const;

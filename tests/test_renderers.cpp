@@ -394,9 +394,29 @@ TEST(Renderers, EmptySpaceCostsNoCellsAndCloneIsIndependent) {
   const auto img = r->image();
   std::size_t covered = 0;
   for (const auto& p : img) covered += p.a > 0.0f;
-  // Cells are held for covered pixels only: 2 bytes a cell, 64 a pixel.
-  std::size_t cells = 0;
-  for (const auto& [name, b] : r->bytes().parts)
+  // The default plane keeps no cells (runs of the Bayer path), and records
+  // for covered pixels only: 16 bytes a sample.
+  std::size_t cells = 0, samples = 0, composited = 0;
+  for (const auto& [name, b] : r->bytes().parts) {
+    if (name == "cells") cells = b;
+    if (name == "samples") samples = b;
+  }
+  for (int y = 0; y < w.scene->height(); ++y)
+    for (int x = 0; x < w.scene->width(); ++x) {
+      std::vector<engine::Renderer::Contribution> cs;
+      r->contributions(x, y, cs);
+      composited += cs.size();
+      if (img[static_cast<std::size_t>(y) * w.scene->width() + x].a == 0.0f) EXPECT_TRUE(cs.empty());
+    }
+  EXPECT_EQ(cells, 0u);
+  EXPECT_EQ(samples, composited * sizeof(engine::SampleRecord));
+  EXPECT_GT(covered, 0u);
+  // The explicit net: 2 bytes a cell, 64 a pixel, for covered pixels only.
+  auto scan_opts = plane(8);
+  scan_opts.plane.path = engine::PathKind::scan;
+  auto s = engine::make_renderer(engine::Method::vp, *w.scene, w.base, scan_opts);
+  s->render(c);
+  for (const auto& [name, b] : s->bytes().parts)
     if (name == "cells") cells = b;
   EXPECT_EQ(cells, covered * 64 * 2);
   auto copy = r->clone();

@@ -257,6 +257,11 @@ INSTANTIATE_TEST_SUITE_P(
              std::string(path_kind_name(std::get<1>(i.param))) + "_K" + std::to_string(std::get<2>(i.param));
     });
 
+// The explicit net (faithful) and the compact layout agree in every count
+// and pixel bit for bit; on the scan path both keep explicit cells and agree
+// cell for cell. On the Bayer path the compact layout's runs are contiguous
+// while the explicit net lets freed cells flow where they were, so only
+// cells in front of the first edit, and the counts, are the same.
 TEST(VirtualPlane, BothLayoutsGiveIdenticalImagesAndCells) {
   for (Policy pol : {Policy::carry, Policy::paper})
     for (PathKind path : {PathKind::scan, PathKind::bayer}) {
@@ -269,6 +274,10 @@ TEST(VirtualPlane, BothLayoutsGiveIdenticalImagesAndCells) {
         f.fill(i % 5, i / 5, rays[i]);
         c.fill(i % 5, i / 5, rays[i]);
       }
+      // Filling takes the first vacant cells in path order in both.
+      for (int p = 0; p < 25; ++p)
+        for (int cell = 0; cell < 64; ++cell)
+          ASSERT_EQ(f.cell_owner(p % 5, p / 5, cell), c.cell_owner(p % 5, p / 5, cell));
       for (int step = 0; step < 40; ++step) {
         Selection sel;
         sel.classes.set(static_cast<std::size_t>(rng_b() % 4));
@@ -293,8 +302,16 @@ TEST(VirtualPlane, BothLayoutsGiveIdenticalImagesAndCells) {
         for (int p = 0; p < 25; ++p) {
           const glm::vec4 a = f.pixel(p % 5, p / 5), b = c.pixel(p % 5, p / 5);
           for (int ch = 0; ch < 4; ++ch) ASSERT_EQ(a[ch], b[ch]) << "pixel " << p;
-          for (int cell = 0; cell < 64; ++cell)
-            ASSERT_EQ(f.cell_owner(p % 5, p / 5, cell), c.cell_owner(p % 5, p / 5, cell));
+          const auto rf = f.samples(p % 5, p / 5), rc = c.samples(p % 5, p / 5);
+          ASSERT_EQ(rf.size(), rc.size());
+          for (std::size_t j = 0; j < rf.size(); ++j) {
+            ASSERT_EQ(rf[j].id, rc[j].id);
+            ASSERT_EQ(rf[j].count, rc[j].count) << "pixel " << p << " sample " << j;
+            ASSERT_EQ(rf[j].opacity, rc[j].opacity);
+          }
+          if (path == PathKind::scan)
+            for (int cell = 0; cell < 64; ++cell)
+              ASSERT_EQ(f.cell_owner(p % 5, p / 5, cell), c.cell_owner(p % 5, p / 5, cell));
         }
       }
     }
@@ -421,9 +438,16 @@ TEST(VirtualPlane, BytesCountOnlyCoveredPixels) {
   std::vector<Sample> s = {{glm::vec3(1), 0.5, 0, 1}};
   c.fill(3, 4, s);
   f.fill(3, 4, s);
-  EXPECT_EQ(c.bytes().cells, 64u * 2u);
+  VirtualPlane sc(PlaneConfig{100, 100, 8, Layout::compact, Policy::carry, PathKind::scan});
+  sc.fill(3, 4, s);
+  // The Bayer path keeps runs, not cells: one 16-byte record, its prefix
+  // sum and the block header; the scan path 2 bytes a cell.
+  EXPECT_EQ(c.bytes().cells, 0u);
+  EXPECT_EQ(c.bytes().samples, sizeof(SampleRecord));
+  EXPECT_EQ(sc.bytes().cells, 64u * 2u);
   EXPECT_EQ(f.bytes().cells, 64u * 28u);
   EXPECT_EQ(c.allocated_pixels(), 1u);
+  EXPECT_EQ(sc.allocated_pixels(), 1u);
 }
 
 TEST(VirtualPlane, PaperPolicyToolsKeepCellInvariants) {

@@ -1,0 +1,823 @@
+// The compact layout on the Bayer path: cells implied by cumulative counts.
+//
+// On the Bayer path a sample takes a run of consecutive vacant positions,
+// and the path itself spreads any run over the net (engine/search_path.h).
+// So the plane keeps no cells: sample j of a pixel owns the path positions
+// [cum_{j-1}, cum_j), cum_j in its record (SampleRecord::slot), and the cell
+// at position p belongs to the first sample whose cum exceeds p. A tool
+// rewrites counts, not cells:
+//
+//  * carry policy: after an edit at sample a the counts behind it are
+//    round(N (1 - T_j)) differences again. The pass starts at the first
+//    selected sample (no work in front of it: the prefix sums of log1p(-O)
+//    are kept per record) and stops where nothing behind can change: the
+//    net full before and after the edit, or an unchanged prefix past the
+//    last edited sample. With PlaneConfig::stop_at_full it also stops where
+//    the edited net fills up, dropping the samples behind (they own no
+//    cell); the renderer continues the ray from there if cells reopen.
+//  * paper policy: its counts depend only on counts (floor of a share of
+//    the cells in play), so the same records carry them; its own early
+//    exits are the pool running dry and the last owning sample.
+//
+// Each pixel is one contiguous block (header, records, prefix sums) taken
+// from the plane's arena by bumping a pointer, so neither an edit nor a
+// refinement calls the heap (a chunk is taken every 64 KiB to 4 MiB).
+// "Cells written" counts the path positions whose owner changed.
+#include <algorithm>
+#include <atomic>
+#include <bit>
+#include <cmath>
+#include <cstring>
+#include <mutex>
+#include <new>
+#include <stdexcept>
+
+#include "engine/plane_impl.h"
+#include "engine/tool_math.h"
+
+namespace vplane::engine {
+
+namespace {
+
+using plane_detail::max_sample_id;
+using plane_detail::record;
+// The slot of a record that has no run yet (spliced in by a refinement).
+constexpr std::uint16_t fresh = plane_detail::no_slot;
+
+// Blocks taken by bumping a pointer through chunks; a chunk is never given
+// back before the plane goes, a block that moves is counted as dead.
+// allocate() is safe from several threads.
+class Arena {
+ public:
+  Arena() = default;
+  Arena(const Arena&) = delete;
+  Arena& operator=(const Arena&) = delete;
+  ~Arena() {
+    for (Chunk* c : chunks_) {
+      delete[] c->mem;
+      delete c;
+    }
+  }
+
+  void* allocate(std::size_t n) {
+    n = (n + 15) & ~std::size_t(15);
+    for (;;) {
+      Chunk* c = current_.load(std::memory_order_acquire);
+      if (c) {
+        const std::size_t off = c->used.fetch_add(n, std::memory_order_relaxed);
+        if (off + n <= c->size) return c->mem + off;
+      }
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (current_.load(std::memory_order_relaxed) != c) continue;  // another thread made one
+      const std::size_t last = c ? c->size : 0;
+      auto* nc = new Chunk;
+      nc->size = std::max(n, std::clamp<std::size_t>(2 * last, std::size_t(64) << 10, std::size_t(4) << 20));
+      nc->mem = new std::byte[nc->size];
+      chunks_.push_back(nc);
+      current_.store(nc, std::memory_order_release);
+    }
+  }
+  void release(std::size_t n) { dead_.fetch_add((n + 15) & ~std::size_t(15), std::memory_order_relaxed); }
+  // Bytes of every chunk, and of those not in a live block.
+  std::size_t held() const {
+    std::size_t s = 0;
+    for (const Chunk* c : chunks_) s += c->size;
+    return s;
+  }
+  std::size_t unused() const {
+    std::size_t s = dead_.load(std::memory_order_relaxed);
+    for (const Chunk* c : chunks_) s += c->size - std::min(c->size, c->used.load(std::memory_order_relaxed));
+    return s;
+  }
+
+ private:
+  struct Chunk {
+    std::byte* mem = nullptr;
+    std::size_t size = 0;
+    std::atomic<std::size_t> used{0};
+  };
+  std::mutex mutex_;
+  std::vector<Chunk*> chunks_;
+  std::atomic<Chunk*> current_{nullptr};
+  std::atomic<std::size_t> dead_{0};
+};
+
+// One pixel: this header, then `cap` records, then `cap` prefix sums.
+struct Block {
+  std::uint32_t size = 0, cap = 0;
+  std::uint64_t classes = 0;  // bit (class & 63) of every record held: O(1) rejection
+  std::uint16_t filled = 0;
+
+  SampleRecord* recs() { return reinterpret_cast<SampleRecord*>(this + 1); }
+  const SampleRecord* recs() const { return reinterpret_cast<const SampleRecord*>(this + 1); }
+  // logs()[j] = sum of log1p(-O_i) over i <= j, summed in order.
+  double* logs() { return reinterpret_cast<double*>(recs() + cap); }
+  const double* logs() const { return reinterpret_cast<const double*>(recs() + cap); }
+  double log_t() const { return size ? logs()[size - 1] : 0.0; }
+  int cum_before(std::size_t j) const { return j ? recs()[j - 1].slot : 0; }
+  double log_before(std::size_t j) const { return j ? logs()[j - 1] : 0.0; }
+  static std::size_t bytes_for(std::uint32_t cap) {
+    return sizeof(Block) + std::size_t(cap) * (sizeof(SampleRecord) + sizeof(double));
+  }
+};
+static_assert(sizeof(Block) % alignof(double) == 0 && sizeof(SampleRecord) % alignof(double) == 0);
+
+inline std::uint64_t class_bit(std::uint8_t c) { return std::uint64_t(1) << (c & 63); }
+
+std::uint64_t class_mask(const std::bitset<256>& classes) {
+  if (classes.none()) return ~std::uint64_t(0);
+  std::uint64_t m = 0;
+  for (std::size_t c = 0; c < 256; ++c)
+    if (classes.test(c)) m |= class_bit(static_cast<std::uint8_t>(c));
+  return m;
+}
+
+// Positions [p0, max(old end, new end)) whose owner differs between an old
+// and a new list of runs (depth key, end), ends non-decreasing from p0.
+struct Run {
+  std::uint32_t id;
+  int end;
+};
+std::size_t changed_positions(std::span<const Run> o, std::span<const Run> n, int p0) {
+  const int end = std::max(o.empty() ? p0 : o.back().end, n.empty() ? p0 : n.back().end);
+  std::size_t i = 0, j = 0, changed = 0;
+  for (int p = p0; p < end;) {
+    while (i < o.size() && o[i].end <= p) ++i;
+    while (j < n.size() && n[j].end <= p) ++j;
+    const std::int64_t a = i < o.size() ? std::int64_t(o[i].id) : -1, b = j < n.size() ? std::int64_t(n[j].id) : -1;
+    const int q = std::min({i < o.size() ? o[i].end : end, j < n.size() ? n[j].end : end, end});
+    if (a != b) changed += static_cast<std::size_t>(q - p);
+    p = q;
+  }
+  return changed;
+}
+
+// One insertion or replacement of a splice: `samples` go in at record
+// index `at`, replacing the record there if `remove`.
+struct Splice {
+  std::size_t at;
+  bool remove;
+  std::span<const Sample> samples;
+};
+
+class RunPlane final : public VirtualPlane::Impl {
+ public:
+  explicit RunPlane(const PlaneConfig& c)
+      : Impl(c),
+        n_(path.cells()),
+        carry_(n_),
+        truncate_(c.stop_at_full && c.policy == Policy::carry),
+        pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height), nullptr) {}
+
+  std::size_t fill(int x, int y, std::span<const Sample> in) override {
+    if (in.empty()) return 0;
+    Block*& bp = slot(x, y);
+    // Check the whole batch before touching the pixel: a bad batch changes nothing.
+    std::int64_t last = bp && bp->size ? std::int64_t(bp->recs()[bp->size - 1].id) : -1;
+    for (const Sample& s : in) {
+      if (std::int64_t(s.id) <= last) throw std::invalid_argument("virtual plane: sample ids must increase front to back");
+      if (s.id > max_sample_id) throw std::invalid_argument("virtual plane: sample id above 2^31 - 1");
+      last = s.id;
+    }
+    reserve(bp, (bp ? bp->size : 0) + in.size());
+    Block& b = *bp;
+    SampleRecord* r = b.recs();
+    double* lg = b.logs();
+    double l = b.log_t();
+    int filled = b.filled;
+    const int before = filled;
+    for (const Sample& s : in) {
+      SampleRecord q = record(s);
+      l += std::log1p(-double(q.opacity));
+      int c = filled;
+      if (filled < n_) c = carry() ? carry_.count_from(l, filled) : filled + paper_share(n_ - filled, q.opacity);
+      q.count = static_cast<std::uint16_t>(c - filled);
+      q.slot = static_cast<std::uint16_t>(c);
+      filled = c;
+      b.classes |= class_bit(q.class_id);
+      lg[b.size] = l;
+      r[b.size++] = q;
+    }
+    b.filled = static_cast<std::uint16_t>(filled);
+    return static_cast<std::size_t>(filled - before);
+  }
+
+  EditStats set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> in) override {
+    EditStats st;
+    Block* b = find(x, y);
+    if (!b || in.empty()) return st;
+    std::size_t prev = 0;
+    for (std::size_t k = 0; k < in.size(); ++k) {
+      const std::int64_t j = index_of(*b, in[k].first);
+      if (j < 0) throw std::invalid_argument("virtual plane: no sample with that id in the pixel");
+      if (k > 0 && static_cast<std::size_t>(j) <= prev) throw std::invalid_argument("virtual plane: edits must be front to back");
+      prev = static_cast<std::size_t>(j);
+    }
+    // Ids are increasing, so the k-th edit's record is found walking forward.
+    std::size_t k = 0;
+    const std::size_t a = static_cast<std::size_t>(index_of(*b, in.front().first));
+    edit(slot(x, y), a, static_cast<std::size_t>(index_of(*b, in.back().first)), st,
+         [&](std::size_t, SampleRecord& r) {
+           if (k >= in.size() || r.id != in[k].first) return false;
+           const auto o = static_cast<float>(sanitize_opacity(in[k++].second));
+           if (o == r.opacity) return false;
+           r.opacity = o;
+           return true;
+         });
+    return st;
+  }
+
+  EditStats set_opacities_at(int x, int y, std::span<const std::pair<std::size_t, double>> in) override {
+    EditStats st;
+    Block* b = find(x, y);
+    if (!b || in.empty()) return st;
+    for (std::size_t k = 0; k < in.size(); ++k) {
+      if (in[k].first >= b->size) throw std::invalid_argument("virtual plane: no sample with that index in the pixel");
+      if (k > 0 && in[k].first <= in[k - 1].first) throw std::invalid_argument("virtual plane: edits must be front to back");
+    }
+    std::size_t k = 0;
+    edit(slot(x, y), in.front().first, in.back().first, st, [&](std::size_t j, SampleRecord& r) {
+      if (k >= in.size() || j != in[k].first) return false;
+      const auto o = static_cast<float>(sanitize_opacity(in[k++].second));
+      if (o == r.opacity) return false;
+      r.opacity = o;
+      return true;
+    });
+    return st;
+  }
+
+  EditStats scale_opacity(const Selection& sel, double factor) override {
+    EditStats st;
+    plane_detail::check_factor(factor);
+    if (sel.mask && sel.mask->size() != static_cast<std::size_t>(config.width) * config.height)
+      throw std::invalid_argument("virtual plane: the selection mask must have one entry per pixel");
+    const int x0 = std::max(sel.x0, 0), y0 = std::max(sel.y0, 0);
+    const int x1 = std::min(sel.x1, config.width), y1 = std::min(sel.y1, config.height);
+    const std::uint64_t mask = class_mask(sel.classes);
+    for (int y = y0; y < y1; ++y)
+      for (int x = x0; x < x1; ++x) {
+        const std::size_t pi = static_cast<std::size_t>(y) * config.width + x;
+        if (sel.mask && !(*sel.mask)[pi]) continue;
+        if (!pixels_[pi]) continue;
+        const std::size_t reopened = st.reopened;
+        scale(pixels_[pi], sel, mask, factor, st);
+        if (st.reopened > reopened) st.continuations.push_back({x, y, n_ - pixels_[pi]->filled});
+      }
+    return st;
+  }
+
+  EditStats scale_pixel(int x, int y, const Selection& sel, double factor) override {
+    EditStats st;
+    plane_detail::check_factor(factor);
+    Block*& bp = slot(x, y);
+    if (bp) scale(bp, sel, class_mask(sel.classes), factor, st);
+    return st;
+  }
+
+  EditStats refine(int x, int y, std::span<const Replacement> reps) override {
+    EditStats st;
+    Block*& bp = slot(x, y);
+    if (!bp || reps.empty()) return st;
+    const Block& b = *bp;
+    const SampleRecord* r = b.recs();
+    // Check every replacement first so that a bad one changes nothing.
+    thread_local std::vector<Splice> ops;
+    ops.clear();
+    std::int64_t last = -1;  // the merged sequence must stay strictly increasing
+    std::size_t next = 0;    // records before it are checked
+    for (const Replacement& rep : reps) {
+      const std::int64_t j = index_of(b, rep.id);
+      if (j < 0) throw std::invalid_argument("virtual plane: refine: no sample with that id");
+      const auto ju = static_cast<std::size_t>(j);
+      if (!ops.empty() && ju <= ops.back().at)
+        throw std::invalid_argument("virtual plane: refine: replacements must be front to back");
+      for (; next < ju; ++next) last = r[next].id;
+      const std::uint32_t hi = ju + 1 < b.size ? r[ju + 1].id : UINT32_MAX;
+      for (const Sample& s : rep.fine) {
+        if (std::int64_t(s.id) <= last || s.id >= hi || s.id > max_sample_id)
+          throw std::invalid_argument("virtual plane: refine: fine ids must lie between the neighbours");
+        last = s.id;
+      }
+      next = ju + 1;
+      ops.push_back({ju, true, rep.fine});
+    }
+    ++st.pixels;
+    st.samples += reps.size();
+    if (carry()) {
+      splice_carry(bp, ops, st);
+    } else {
+      save_runs(*bp, ops.front().at);
+      for (std::size_t k = ops.size(); k-- > 0;) paper_refine(bp, ops[k]);
+      finish_paper(bp, ops.front().at, st);
+    }
+    return st;
+  }
+
+  EditStats insert(int x, int y, std::span<const Sample> in) override {
+    EditStats st;
+    if (in.empty()) return st;
+    const Block* q = find(x, y);
+    for (std::size_t i = 0; i < in.size(); ++i) {
+      if (in[i].id > max_sample_id) throw std::invalid_argument("virtual plane: sample id above 2^31 - 1");
+      if (i > 0 && in[i].id <= in[i - 1].id)
+        throw std::invalid_argument("virtual plane: insert: ids must increase front to back");
+      if (q && index_of(*q, in[i].id) >= 0)
+        throw std::invalid_argument("virtual plane: insert: the pixel already holds a sample with that id");
+    }
+    Block*& bp = slot(x, y);
+    reserve(bp, bp ? bp->size : 0);
+    ++st.pixels;
+    st.samples += in.size();
+    // Samples that go in at the same record index form one splice.
+    thread_local std::vector<Splice> ops;
+    ops.clear();
+    for (std::size_t i = 0; i < in.size();) {
+      const std::size_t at = lower_bound(*bp, in[i].id);
+      std::size_t e = i + 1;
+      const std::uint32_t hi = at < bp->size ? bp->recs()[at].id : UINT32_MAX;
+      while (e < in.size() && in[e].id < hi) ++e;
+      ops.push_back({at, false, in.subspan(i, e - i)});
+      i = e;
+    }
+    if (carry()) {
+      splice_carry(bp, ops, st);
+    } else {
+      save_runs(*bp, ops.front().at);
+      // Each a zero-opacity sample intensified to its opacity, front to back.
+      std::size_t shift = 0;
+      for (const Splice& op : ops)
+        for (std::size_t i = 0; i < op.samples.size(); ++i) {
+          const std::size_t at = op.at + shift;
+          const Splice one{at, false, op.samples.subspan(i, 1)};
+          splice(bp, std::span(&one, 1));
+          SampleRecord& rec = bp->recs()[at];
+          const float o = rec.opacity;
+          rec.opacity = 0.0f;
+          rec.count = 0;
+          if (o > 0.0f) paper_intensify(*bp, at, o);
+          bp->recs()[at].opacity = o;
+          ++shift;
+        }
+      finish_paper(bp, ops.front().at, st);
+    }
+    return st;
+  }
+
+  std::unique_ptr<VirtualPlane::Impl> clone() const override {
+    auto c = std::make_unique<RunPlane>(config);
+    for (std::size_t i = 0; i < pixels_.size(); ++i) {
+      const Block* b = pixels_[i];
+      if (!b) continue;
+      Block* nb = c->make(b->size);
+      nb->size = b->size;
+      nb->classes = b->classes;
+      nb->filled = b->filled;
+      std::memcpy(nb->recs(), b->recs(), b->size * sizeof(SampleRecord));
+      std::memcpy(nb->logs(), b->logs(), b->size * sizeof(double));
+      c->pixels_[i] = nb;
+    }
+    return c;
+  }
+
+  glm::vec4 pixel(int x, int y) const override {
+    const Block* b = find(x, y);
+    if (!b) return glm::vec4(0.0f);
+    std::uint64_t sum[3] = {0, 0, 0};
+    const SampleRecord* r = b->recs();
+    for (std::uint32_t j = 0; j < b->size; ++j)
+      for (int ch = 0; ch < 3; ++ch) sum[ch] += std::uint64_t(r[j].count) * r[j].rgb[ch];
+    const double n = n_;
+    return glm::vec4(static_cast<float>(sum[0] / (255.0 * n)), static_cast<float>(sum[1] / (255.0 * n)),
+                     static_cast<float>(sum[2] / (255.0 * n)), static_cast<float>(b->filled / n));
+  }
+  bool allocated(int x, int y) const override { return find(x, y) != nullptr; }
+  int filled(int x, int y) const override {
+    const Block* b = find(x, y);
+    return b ? b->filled : 0;
+  }
+  double log_t(int x, int y) const override {
+    const Block* b = find(x, y);
+    return b ? b->log_t() : 0.0;
+  }
+  std::span<const SampleRecord> samples(int x, int y) const override {
+    const Block* b = find(x, y);
+    if (!b) return {};
+    return {b->recs(), b->size};
+  }
+  std::int64_t cell_owner(int x, int y, int c) const override {
+    const Block* b = find(x, y);
+    if (!b || c < 0 || c >= n_) return -1;
+    const int p = path.position(c);
+    if (p >= b->filled) return -1;
+    const SampleRecord* r = b->recs();
+    const SampleRecord* it =
+        std::upper_bound(r, r + b->size, p, [](int v, const SampleRecord& s) { return v < int(s.slot); });
+    return it == r + b->size ? -1 : static_cast<std::int64_t>(it->id);
+  }
+  PlaneBytes bytes() const override {
+    PlaneBytes pb;
+    std::size_t live = 0;
+    pb.index = pixels_.capacity() * sizeof(Block*);
+    for (const Block* b : pixels_) {
+      if (!b) continue;
+      pb.samples += b->size * sizeof(SampleRecord);
+      pb.index += sizeof(Block) + b->size * sizeof(double);
+      live += Block::bytes_for(b->cap);
+      pb.spare += (b->cap - b->size) * (sizeof(SampleRecord) + sizeof(double));
+    }
+    // What the chunks hold beyond the live blocks (rounding included).
+    const std::size_t held = arena_.held();
+    if (held > live) pb.spare += held - live;
+    return pb;
+  }
+  std::size_t allocated_pixels() const override {
+    return static_cast<std::size_t>(std::count_if(pixels_.begin(), pixels_.end(), [](const Block* b) { return b; }));
+  }
+  std::string validate() const override {
+    for (int y = 0; y < config.height; ++y)
+      for (int x = 0; x < config.width; ++x) {
+        const Block* b = pixels_[static_cast<std::size_t>(y) * config.width + x];
+        if (!b) continue;
+        std::string e = validate_pixel(*b);
+        if (!e.empty()) return "pixel (" + std::to_string(x) + ", " + std::to_string(y) + "): " + e;
+      }
+    return {};
+  }
+
+ private:
+  bool carry() const { return config.policy == Policy::carry; }
+
+  void check_xy(int x, int y) const {
+    if (x < 0 || y < 0 || x >= config.width || y >= config.height)
+      throw std::out_of_range("virtual plane: pixel outside the plane");
+  }
+  Block* find(int x, int y) const {
+    check_xy(x, y);
+    return pixels_[static_cast<std::size_t>(y) * config.width + x];
+  }
+  Block*& slot(int x, int y) {
+    check_xy(x, y);
+    return pixels_[static_cast<std::size_t>(y) * config.width + x];
+  }
+  static std::size_t lower_bound(const Block& b, std::uint32_t id) {
+    const SampleRecord* r = b.recs();
+    return static_cast<std::size_t>(
+        std::lower_bound(r, r + b.size, id, [](const SampleRecord& s, std::uint32_t v) { return s.id < v; }) - r);
+  }
+  static std::int64_t index_of(const Block& b, std::uint32_t id) {
+    const std::size_t j = lower_bound(b, id);
+    return j < b.size && b.recs()[j].id == id ? static_cast<std::int64_t>(j) : -1;
+  }
+
+  Block* make(std::size_t cap) {
+    if (cap > UINT32_MAX / 2) throw std::length_error("virtual plane: too many samples in one pixel");
+    auto* b = new (arena_.allocate(Block::bytes_for(static_cast<std::uint32_t>(cap)))) Block;
+    b->cap = static_cast<std::uint32_t>(cap);
+    return b;
+  }
+  // Room for `need` records; a pixel gets its block on its first sample.
+  void reserve(Block*& bp, std::size_t need) {
+    if (bp && need <= bp->cap) return;
+    Block* nb = make(std::max<std::size_t>(need, 1));
+    if (bp) {
+      nb->size = bp->size;
+      nb->classes = bp->classes;
+      nb->filled = bp->filled;
+      std::memcpy(nb->recs(), bp->recs(), bp->size * sizeof(SampleRecord));
+      std::memcpy(nb->logs(), bp->logs(), bp->size * sizeof(double));
+      arena_.release(Block::bytes_for(bp->cap));
+    }
+    bp = nb;
+  }
+
+  // Splices records into a pixel (front to back, indices of the records
+  // before the splice); spliced records are fresh (no run, count 0). Prefix
+  // sums at and after the first splice are left for the caller's pass.
+  void splice(Block*& bp, std::span<const Splice> ops) {
+    std::size_t size = bp->size;
+    std::ptrdiff_t grow = 0, low = 0, high = 0;  // growth so far, its least and largest prefix
+    for (const Splice& op : ops) {
+      grow += static_cast<std::ptrdiff_t>(op.samples.size()) - (op.remove ? 1 : 0);
+      low = std::min(low, grow);
+      high = std::max(high, grow);
+    }
+    const std::size_t new_size = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(size) + grow);
+    const auto put = [&](SampleRecord* dst, const Splice& op) {
+      for (std::size_t i = 0; i < op.samples.size(); ++i) {
+        dst[i] = record(op.samples[i]);
+        dst[i].slot = fresh;
+        bp->classes |= class_bit(dst[i].class_id);
+      }
+    };
+    Block* src = bp;
+    if (new_size <= src->cap && low == 0) {
+      // Every prefix grows or stays, so each record moves back: in place,
+      // back to front.
+      SampleRecord* r = src->recs();
+      std::size_t s = size, d = new_size;
+      for (std::size_t k = ops.size(); k-- > 0;) {
+        const Splice& op = ops[k];
+        const std::size_t tail = op.at + (op.remove ? 1 : 0);
+        const std::size_t len = s - tail;
+        d -= len;
+        std::memmove(r + d, r + tail, len * sizeof(SampleRecord));
+        d -= op.samples.size();
+        put(r + d, op);
+        s = op.at;
+      }
+      src->size = static_cast<std::uint32_t>(new_size);
+      return;
+    }
+    if (new_size <= src->cap && high == 0) {
+      // Every prefix shrinks or stays: in place, front to back.
+      SampleRecord* r = src->recs();
+      std::size_t s = ops.front().at, d = ops.front().at;
+      for (const Splice& op : ops) {
+        std::memmove(r + d, r + s, (op.at - s) * sizeof(SampleRecord));
+        d += op.at - s;
+        s = op.at + (op.remove ? 1 : 0);
+        put(r + d, op);
+        d += op.samples.size();
+      }
+      std::memmove(r + d, r + s, (size - s) * sizeof(SampleRecord));
+      src->size = static_cast<std::uint32_t>(new_size);
+      return;
+    }
+    // A new block (or a mixed splice): copy front to back from the old one.
+    Block* nb = make(std::max(new_size, std::size_t(src->cap)));
+    nb->classes = src->classes;
+    nb->filled = src->filled;
+    const std::size_t first = ops.front().at;
+    std::memcpy(nb->recs(), src->recs(), first * sizeof(SampleRecord));
+    std::memcpy(nb->logs(), src->logs(), first * sizeof(double));
+    bp = nb;
+    SampleRecord* d = nb->recs() + first;
+    std::size_t s = first;
+    for (const Splice& op : ops) {
+      std::memcpy(d, src->recs() + s, (op.at - s) * sizeof(SampleRecord));
+      d += op.at - s;
+      s = op.at + (op.remove ? 1 : 0);
+      put(d, op);
+      d += op.samples.size();
+    }
+    std::memcpy(d, src->recs() + s, (size - s) * sizeof(SampleRecord));
+    nb->size = static_cast<std::uint32_t>(new_size);
+    if (src != nb) arena_.release(Block::bytes_for(src->cap));
+  }
+
+  // ---- carry policy ---------------------------------------------------------
+
+  // The carry pass from record a: `change(j, record)` may set the opacity
+  // of records a..last (returning whether it did); counts, runs and prefix
+  // sums behind follow. Stops where nothing behind can change.
+  template <class Change>
+  void edit(Block*& bp, std::size_t a, std::size_t last, EditStats& st, Change&& change) {
+    if (carry()) {
+      carry_pass(bp, a, last, st, change, /*spliced=*/false);
+      return;
+    }
+    save_runs(*bp, a);
+    bool any = false;
+    for (std::size_t j = a; j <= last && j < bp->size; ++j) {
+      SampleRecord& r = bp->recs()[j];
+      const float was = r.opacity;
+      if (!change(j, r)) continue;
+      any = true;
+      ++st.samples;
+      const float now = r.opacity;
+      r.opacity = was;
+      paper_set_opacity(*bp, j, now);
+    }
+    if (!any) return;
+    ++st.pixels;
+    finish_paper(bp, a, st);
+  }
+
+  template <class Change>
+  void carry_pass(Block*& bp, std::size_t a, std::size_t last, EditStats& st, Change&& change, bool spliced) {
+    Block& b = *bp;
+    SampleRecord* r = b.recs();
+    double* lg = b.logs();
+    const int p0 = b.cum_before(a);
+    const int old_filled = b.filled;
+    double l = b.log_before(a);
+    int prev = p0;
+    std::size_t same = 0, edited = 0;
+    int tail_same = 0;  // positions behind an unchanged exit
+    std::size_t j = a;
+    for (; j < b.size; ++j) {
+      SampleRecord& q = r[j];
+      if (j <= last && change(j, q)) ++edited;
+      l += std::log1p(-double(q.opacity));
+      const int old_end = q.slot, old_begin = q.slot - q.count;  // fresh: no old run
+      const bool unchanged = !spliced && j > last && l == lg[j];
+      lg[j] = l;
+      const int c = carry_.count_near(l, q.slot == fresh ? prev : old_end, prev);
+      if (q.slot != fresh) same += static_cast<std::size_t>(std::max(0, std::min(old_end, c) - std::max(old_begin, prev)));
+      q.count = static_cast<std::uint16_t>(c - prev);
+      q.slot = static_cast<std::uint16_t>(c);
+      prev = c;
+      if (unchanged && c == old_end) {  // the same prefix: nothing behind changes
+        tail_same = old_filled - c;
+        prev = old_filled;
+        ++j;
+        break;
+      }
+      if (c == n_) {
+        if (truncate_) {
+          ++j;
+          if (j < b.size) {
+            st.dropped_from = r[j].id;
+            b.size = static_cast<std::uint32_t>(j);
+          }
+          break;
+        }
+        if (old_end == n_ && j >= last && !spliced) {
+          // Full before and after: behind, only prefix sums (and no edits) are left.
+          for (++j; j < b.size; ++j) {
+            l += std::log1p(-double(r[j].opacity));
+            lg[j] = l;
+          }
+          break;
+        }
+      }
+    }
+    if (!spliced && edited == 0) return;
+    if (!spliced) {
+      ++st.pixels;
+      st.samples += edited;
+    }
+    const int new_filled = prev;
+    st.cells_written += static_cast<std::size_t>(std::max(old_filled, new_filled) - p0) - same - tail_same;
+    b.filled = static_cast<std::uint16_t>(new_filled);
+    if (new_filled < old_filled) ++st.reopened;
+  }
+
+  void splice_carry(Block*& bp, std::span<const Splice> ops, EditStats& st) {
+    const int old_filled = bp->filled;
+    splice(bp, ops);
+    bp->filled = static_cast<std::uint16_t>(old_filled);
+    carry_pass(bp, ops.front().at, 0, st, [](std::size_t, SampleRecord&) { return false; }, /*spliced=*/true);
+  }
+
+  void scale(Block*& bp, const Selection& sel, std::uint64_t mask, double factor, EditStats& st) {
+    Block& b = *bp;
+    // O(1) rejection: no record of a selected class, or none in the depth range.
+    if (!(b.classes & mask) || b.size == 0) return;
+    const SampleRecord* r = b.recs();
+    if (r[b.size - 1].id < sel.id_lo || r[0].id > sel.id_hi) return;
+    std::size_t a = sel.id_lo > r[0].id ? lower_bound(b, sel.id_lo) : 0;
+    const auto changes = [&](const SampleRecord& q) {
+      return sel.takes_class(q.class_id) &&
+             static_cast<float>(std::min(1.0, factor * double(q.opacity))) != q.opacity;
+    };
+    while (a < b.size && r[a].id <= sel.id_hi && !changes(r[a])) ++a;
+    if (a == b.size || r[a].id > sel.id_hi) return;
+    const std::size_t last = r[b.size - 1].id <= sel.id_hi ? b.size - 1 : lower_bound(b, sel.id_hi + 1) - 1;
+    edit(bp, a, last, st, [&](std::size_t, SampleRecord& q) {
+      if (q.id < sel.id_lo || q.id > sel.id_hi || !sel.takes_class(q.class_id)) return false;
+      const auto o = static_cast<float>(std::min(1.0, factor * double(q.opacity)));
+      if (o == q.opacity) return false;
+      q.opacity = o;
+      return true;
+    });
+  }
+
+  // ---- paper policy (counts only) ---------------------------------------
+
+  // Runs before an edit, from record a on, to count the positions that change owner.
+  struct PaperScratch {
+    std::vector<Run> before, after;
+    int p0 = 0;
+  };
+  static PaperScratch& paper_scratch() {
+    thread_local PaperScratch s;
+    return s;
+  }
+  void save_runs(const Block& b, std::size_t a) {
+    PaperScratch& s = paper_scratch();
+    s.before.clear();
+    s.p0 = b.cum_before(a);
+    for (std::size_t j = a; j < b.size; ++j) s.before.push_back({b.recs()[j].id, b.recs()[j].slot});
+  }
+  // After the paper's counts changed from record a on (save_runs(a) taken
+  // before): runs, prefix sums, filled, and the positions that changed owner.
+  void finish_paper(Block*& bp, std::size_t a, EditStats& st) {
+    Block& b = *bp;
+    PaperScratch& s = paper_scratch();
+    s.after.clear();
+    SampleRecord* r = b.recs();
+    double l = b.log_before(a);
+    int c = b.cum_before(a);
+    for (std::size_t j = a; j < b.size; ++j) {
+      l += std::log1p(-double(r[j].opacity));
+      b.logs()[j] = l;
+      c += r[j].count;
+      r[j].slot = static_cast<std::uint16_t>(c);
+      s.after.push_back({r[j].id, c});
+    }
+    const int old_filled = b.filled;
+    b.filled = static_cast<std::uint16_t>(c);
+    st.cells_written += changed_positions(s.before, s.after, s.p0);
+    if (c < old_filled) ++st.reopened;
+  }
+
+  void paper_set_opacity(Block& b, std::size_t a, float o_new) {
+    const float o_a = b.recs()[a].opacity;
+    if (o_new < o_a)
+      paper_reduce(b, a, o_new);
+    else if (o_new > o_a)
+      paper_intensify(b, a, o_new);
+  }
+  // A keeps floor(n_A O'/O_A) of its cells; the freed ones flow through the
+  // samples behind, each taking floor(flowing * O_B); the rest fall vacant.
+  void paper_reduce(Block& b, std::size_t a, float o_new) {
+    SampleRecord* r = b.recs();
+    const double o_a = r[a].opacity;
+    r[a].opacity = o_new;
+    const int have = r[a].count;
+    if (have == 0) return;
+    const int keep = o_a > 0.0 ? paper_share(have, double(o_new) / o_a) : 0;
+    int pool = have - keep;
+    r[a].count = static_cast<std::uint16_t>(keep);
+    int filled = b.filled - pool;
+    for (std::size_t j = a + 1; j < b.size && pool > 0; ++j) {
+      const int t = paper_share(pool, r[j].opacity);
+      r[j].count = static_cast<std::uint16_t>(r[j].count + t);
+      pool -= t;
+      filled += t;
+    }
+    b.filled = static_cast<std::uint16_t>(filled);
+  }
+  // A takes q of each later sample's cells and q of the vacant ones, each
+  // share rounded on its own; past the last owning sample only the vacant
+  // share is left.
+  void paper_intensify(Block& b, std::size_t a, float o_new) {
+    SampleRecord* r = b.recs();
+    const double q = intensify_fraction(r[a].opacity, o_new);
+    r[a].opacity = o_new;
+    const int vac = paper_share(n_ - b.filled, q);
+    int got = vac;
+    for (std::size_t j = a + 1; j < b.size; ++j) {
+      if (r[j].count == 0) continue;
+      const int t = paper_share(r[j].count, q);
+      r[j].count = static_cast<std::uint16_t>(r[j].count - t);
+      got += t;
+    }
+    r[a].count = static_cast<std::uint16_t>(r[a].count + got);
+    b.filled = static_cast<std::uint16_t>(b.filled + vac);
+  }
+  // Bring A to the B's composite opacity, then B_i takes f_i of A's cells
+  // not yet given away (the newstp recurrence in stable form).
+  void paper_refine(Block*& bp, const Splice& op) {
+    thread_local std::vector<double> ob;
+    ob.clear();
+    for (const Sample& s : op.samples) ob.push_back(static_cast<float>(sanitize_opacity(s.opacity)));
+    paper_set_opacity(*bp, op.at, static_cast<float>(composite_opacity(ob)));
+    int m = bp->recs()[op.at].count;
+    splice(bp, std::span(&op, 1));
+    const std::vector<double> f = refine_fractions(ob);
+    SampleRecord* r = bp->recs();
+    for (std::size_t i = 0; i < op.samples.size(); ++i) {
+      const int take = i + 1 == op.samples.size() ? m : paper_share(m, f[i]);
+      r[op.at + i].count = static_cast<std::uint16_t>(take);
+      m -= take;
+    }
+    bp->filled = static_cast<std::uint16_t>(bp->filled - m);  // no B's: A's cells fall vacant
+  }
+
+  std::string validate_pixel(const Block& b) const {
+    if (b.size > b.cap) return "more records than the block holds";
+    if (b.filled > n_) return "more than N cells filled";
+    const SampleRecord* r = b.recs();
+    double l = 0.0;
+    int prev = 0;
+    for (std::uint32_t j = 0; j < b.size; ++j) {
+      if (j > 0 && r[j].id <= r[j - 1].id) return "ids not increasing";
+      if (!(r[j].opacity >= 0.0f && r[j].opacity <= 1.0f)) return "opacity outside [0, 1]";
+      if (!(b.classes & class_bit(r[j].class_id))) return "class mask misses a record's class";
+      if (r[j].slot == fresh || r[j].slot < prev || r[j].slot > n_) return "runs not in path order";
+      if (r[j].slot - prev != r[j].count) return "sample count differs from its run";
+      l += std::log1p(-double(r[j].opacity));
+      if (b.logs()[j] != l) return "prefix sum of log1p(-O) differs from the records'";
+      if (carry() && r[j].slot != carry_filled(l, n_)) return "count differs from the carry policy's";
+      prev = r[j].slot;
+    }
+    if (prev != b.filled) return "filled count differs from the owned cells";
+    return {};
+  }
+
+  int n_;
+  CarryTable carry_;
+  bool truncate_;
+  Arena arena_;
+  std::vector<Block*> pixels_;
+};
+
+}  // namespace
+
+std::unique_ptr<VirtualPlane::Impl> make_run_plane(const PlaneConfig& config) {
+  return std::make_unique<RunPlane>(config);
+}
+
+}  // namespace vplane::engine
