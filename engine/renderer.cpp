@@ -8,7 +8,7 @@ namespace vplane::engine {
 
 // Defined next to each renderer.
 std::unique_ptr<Renderer> make_exact_renderer(const Scene&, const SceneState&);
-std::unique_ptr<Renderer> make_vp_renderer(const Scene&, const SceneState&, const PlaneConfig&);
+std::unique_ptr<Renderer> make_vp_renderer(const Scene&, const SceneState&, const PlaneConfig&, bool stop_at_full);
 std::unique_ptr<Renderer> make_sb_renderer(const Scene&, const SceneState&, bool array, Keep keep);
 std::unique_ptr<Renderer> make_splat_renderer(Method, const Scene&, const SceneState&, const RendererOptions&);
 
@@ -149,7 +149,7 @@ std::unique_ptr<Renderer> make_renderer(Method m, const Scene& scene, const Scen
   if (state.base < 0 || state.base >= scene.levels()) throw std::invalid_argument("renderer: no such base level");
   switch (m) {
     case Method::exact: return make_exact_renderer(scene, state);
-    case Method::vp: return make_vp_renderer(scene, state, options.plane);
+    case Method::vp: return make_vp_renderer(scene, state, options.plane, options.vp_stop_at_full);
     case Method::sb: return make_sb_renderer(scene, state, false, options.sb_samples);
     case Method::sb_array: return make_sb_renderer(scene, state, true, options.sb_samples);
     case Method::splat_exact:

@@ -134,6 +134,10 @@ struct RendererOptions {
   // splat-vp, splat-exact: the footprints and the zoom (splat-vp: nets of
   // K / zoom cells, images at zooms dividing it).
   SplatOptions splat;
+  // vp, carry policy: rays stop where the net is full and edits drop what
+  // lies behind a full net (the images are the same bit for bit; off only
+  // to show that).
+  bool vp_stop_at_full = true;
 };
 
 std::unique_ptr<Renderer> make_renderer(Method method, const Scene& scene, const SceneState& state,

@@ -8,9 +8,21 @@
 
 namespace vplane::engine {
 
+// Below this many pixels a pass runs on the calling thread: starting the
+// thread pool costs 50 to 90 us, more than a small edit
+// (results/table1.md, "serial edits").
+inline constexpr std::int64_t serial_pixels = 1024;
+
 template <class F>
 void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f) {
   if (x0 >= x1 || y0 >= y1) return;
+  if (std::int64_t(x1 - x0) * (y1 - y0) <= serial_pixels) {
+    Counters c;
+    for (int y = y0; y < y1; ++y)
+      for (int x = x0; x < x1; ++x) f(x, y, c);
+    total += c;
+    return;
+  }
   tbb::combinable<Counters> local;
   // 16 x 16 tiles: each pixel depends only on its own ray, so the image
   // does not depend on how tiles are scheduled; counters are integer sums.
@@ -25,6 +37,13 @@ void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f) {
 template <class F>
 void for_pixel_list(std::span<const std::uint32_t> pixels, int width, Counters& total, F&& f) {
   if (pixels.empty()) return;
+  if (pixels.size() <= static_cast<std::size_t>(serial_pixels)) {
+    Counters c;
+    for (std::uint32_t p : pixels)
+      f(static_cast<int>(p % static_cast<std::uint32_t>(width)), static_cast<int>(p / static_cast<std::uint32_t>(width)), c);
+    total += c;
+    return;
+  }
   tbb::combinable<Counters> local;
   tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pixels.size(), 64), [&](const tbb::blocked_range<std::size_t>& r) {
     Counters& c = local.local();
@@ -63,12 +82,27 @@ void continue_reopened(VirtualPlane& plane, RayEnd& end, int x, int y, double st
   if (!s.empty()) c.cells_written += plane.fill(x, y, s);
 }
 
+// After an edit that dropped the samples behind a full net
+// (PlaneConfig::stop_at_full): the ray continues from the first dropped one.
+inline void note_dropped(const EditStats& st, RayEnd& end) {
+  if (st.dropped_from == UINT32_MAX) return;
+  if (!end.terminated || st.dropped_from < end.next) end = {st.dropped_from, true};
+}
+
 template <class Walk>
 bool apply_refinement(VirtualPlane& plane, int x, int y, std::span<const Replacement> reps,
                       std::span<const Sample> added, RayEnd& end, double stop_log_t, Counters& c, Walk&& walk) {
   if (reps.empty() && added.empty()) return false;
-  if (!reps.empty()) c.cells_written += plane.refine(x, y, reps).cells_written;
-  if (!added.empty()) c.cells_written += plane.insert(x, y, added).cells_written;
+  if (!reps.empty()) {
+    const EditStats st = plane.refine(x, y, reps);
+    c.cells_written += st.cells_written;
+    note_dropped(st, end);
+  }
+  if (!added.empty()) {
+    const EditStats st = plane.insert(x, y, added);
+    c.cells_written += st.cells_written;
+    note_dropped(st, end);
+  }
   ++c.pixels;
   continue_reopened(plane, end, x, y, stop_log_t, c, walk);
   return true;

@@ -28,6 +28,7 @@
 #include <bit>
 #include <cmath>
 #include <cstring>
+#include <limits>
 #include <mutex>
 #include <new>
 #include <stdexcept>
@@ -110,27 +111,31 @@ struct Block {
 
   SampleRecord* recs() { return reinterpret_cast<SampleRecord*>(this + 1); }
   const SampleRecord* recs() const { return reinterpret_cast<const SampleRecord*>(this + 1); }
-  // logs()[j] = sum of log1p(-O_i) over i <= j, summed in order.
+  // logs()[j] = sum of log1p(-O_i) over i <= j, summed in order; terms()[j]
+  // = log1p(-O_j), so that a pass recomputes only the edited samples'.
   double* logs() { return reinterpret_cast<double*>(recs() + cap); }
   const double* logs() const { return reinterpret_cast<const double*>(recs() + cap); }
+  double* terms() { return logs() + cap; }
+  const double* terms() const { return logs() + cap; }
   double log_t() const { return size ? logs()[size - 1] : 0.0; }
   int cum_before(std::size_t j) const { return j ? recs()[j - 1].slot : 0; }
   double log_before(std::size_t j) const { return j ? logs()[j - 1] : 0.0; }
   static std::size_t bytes_for(std::uint32_t cap) {
-    return sizeof(Block) + std::size_t(cap) * (sizeof(SampleRecord) + sizeof(double));
+    return sizeof(Block) + std::size_t(cap) * (sizeof(SampleRecord) + 2 * sizeof(double));
   }
 };
 static_assert(sizeof(Block) % alignof(double) == 0 && sizeof(SampleRecord) % alignof(double) == 0);
 
 inline std::uint64_t class_bit(std::uint8_t c) { return std::uint64_t(1) << (c & 63); }
 
-std::uint64_t class_mask(const std::bitset<256>& classes) {
-  if (classes.none()) return ~std::uint64_t(0);
-  std::uint64_t m = 0;
-  for (std::size_t c = 0; c < 256; ++c)
-    if (classes.test(c)) m |= class_bit(static_cast<std::uint8_t>(c));
-  return m;
+// log1p(-O) of a stored opacity, without the call where it is exact.
+inline double term_of(float o) {
+  if (o == 0.0f) return 0.0;
+  if (o == 1.0f) return -std::numeric_limits<double>::infinity();
+  return std::log1p(-double(o));
 }
+
+std::uint64_t class_mask(const Selection& sel) { return sel.folded ? sel.folded : fold_classes(sel.classes); }
 
 // Positions [p0, max(old end, new end)) whose owner differs between an old
 // and a new list of runs (depth key, end), ends non-decreasing from p0.
@@ -183,12 +188,14 @@ class RunPlane final : public VirtualPlane::Impl {
     Block& b = *bp;
     SampleRecord* r = b.recs();
     double* lg = b.logs();
+    double* tm = b.terms();
     double l = b.log_t();
     int filled = b.filled;
     const int before = filled;
     for (const Sample& s : in) {
       SampleRecord q = record(s);
-      l += std::log1p(-double(q.opacity));
+      tm[b.size] = term_of(q.opacity);
+      l += tm[b.size];
       int c = filled;
       if (filled < n_) c = carry() ? carry_.count_from(l, filled) : filled + paper_share(n_ - filled, q.opacity);
       q.count = static_cast<std::uint16_t>(c - filled);
@@ -253,7 +260,7 @@ class RunPlane final : public VirtualPlane::Impl {
       throw std::invalid_argument("virtual plane: the selection mask must have one entry per pixel");
     const int x0 = std::max(sel.x0, 0), y0 = std::max(sel.y0, 0);
     const int x1 = std::min(sel.x1, config.width), y1 = std::min(sel.y1, config.height);
-    const std::uint64_t mask = class_mask(sel.classes);
+    const std::uint64_t mask = class_mask(sel);
     for (int y = y0; y < y1; ++y)
       for (int x = x0; x < x1; ++x) {
         const std::size_t pi = static_cast<std::size_t>(y) * config.width + x;
@@ -270,7 +277,7 @@ class RunPlane final : public VirtualPlane::Impl {
     EditStats st;
     plane_detail::check_factor(factor);
     Block*& bp = slot(x, y);
-    if (bp) scale(bp, sel, class_mask(sel.classes), factor, st);
+    if (bp) scale(bp, sel, class_mask(sel), factor, st);
     return st;
   }
 
@@ -374,6 +381,7 @@ class RunPlane final : public VirtualPlane::Impl {
       nb->filled = b->filled;
       std::memcpy(nb->recs(), b->recs(), b->size * sizeof(SampleRecord));
       std::memcpy(nb->logs(), b->logs(), b->size * sizeof(double));
+      std::memcpy(nb->terms(), b->terms(), b->size * sizeof(double));
       c->pixels_[i] = nb;
     }
     return c;
@@ -421,9 +429,9 @@ class RunPlane final : public VirtualPlane::Impl {
     for (const Block* b : pixels_) {
       if (!b) continue;
       pb.samples += b->size * sizeof(SampleRecord);
-      pb.index += sizeof(Block) + b->size * sizeof(double);
+      pb.index += sizeof(Block) + b->size * 2 * sizeof(double);
       live += Block::bytes_for(b->cap);
-      pb.spare += (b->cap - b->size) * (sizeof(SampleRecord) + sizeof(double));
+      pb.spare += (b->cap - b->size) * (sizeof(SampleRecord) + 2 * sizeof(double));
     }
     // What the chunks hold beyond the live blocks (rounding included).
     const std::size_t held = arena_.held();
@@ -485,6 +493,7 @@ class RunPlane final : public VirtualPlane::Impl {
       nb->filled = bp->filled;
       std::memcpy(nb->recs(), bp->recs(), bp->size * sizeof(SampleRecord));
       std::memcpy(nb->logs(), bp->logs(), bp->size * sizeof(double));
+      std::memcpy(nb->terms(), bp->terms(), bp->size * sizeof(double));
       arena_.release(Block::bytes_for(bp->cap));
     }
     bp = nb;
@@ -510,19 +519,23 @@ class RunPlane final : public VirtualPlane::Impl {
       }
     };
     Block* src = bp;
+    // Records move with their cached terms; prefix sums are recomputed.
+    const auto move = [](Block* to, std::size_t d, Block* from, std::size_t s, std::size_t len) {
+      std::memmove(to->recs() + d, from->recs() + s, len * sizeof(SampleRecord));
+      std::memmove(to->terms() + d, from->terms() + s, len * sizeof(double));
+    };
     if (new_size <= src->cap && low == 0) {
       // Every prefix grows or stays, so each record moves back: in place,
       // back to front.
-      SampleRecord* r = src->recs();
       std::size_t s = size, d = new_size;
       for (std::size_t k = ops.size(); k-- > 0;) {
         const Splice& op = ops[k];
         const std::size_t tail = op.at + (op.remove ? 1 : 0);
         const std::size_t len = s - tail;
         d -= len;
-        std::memmove(r + d, r + tail, len * sizeof(SampleRecord));
+        move(src, d, src, tail, len);
         d -= op.samples.size();
-        put(r + d, op);
+        put(src->recs() + d, op);
         s = op.at;
       }
       src->size = static_cast<std::uint32_t>(new_size);
@@ -530,16 +543,15 @@ class RunPlane final : public VirtualPlane::Impl {
     }
     if (new_size <= src->cap && high == 0) {
       // Every prefix shrinks or stays: in place, front to back.
-      SampleRecord* r = src->recs();
       std::size_t s = ops.front().at, d = ops.front().at;
       for (const Splice& op : ops) {
-        std::memmove(r + d, r + s, (op.at - s) * sizeof(SampleRecord));
+        move(src, d, src, s, op.at - s);
         d += op.at - s;
         s = op.at + (op.remove ? 1 : 0);
-        put(r + d, op);
+        put(src->recs() + d, op);
         d += op.samples.size();
       }
-      std::memmove(r + d, r + s, (size - s) * sizeof(SampleRecord));
+      move(src, d, src, s, size - s);
       src->size = static_cast<std::uint32_t>(new_size);
       return;
     }
@@ -548,21 +560,20 @@ class RunPlane final : public VirtualPlane::Impl {
     nb->classes = src->classes;
     nb->filled = src->filled;
     const std::size_t first = ops.front().at;
-    std::memcpy(nb->recs(), src->recs(), first * sizeof(SampleRecord));
+    move(nb, 0, src, 0, first);
     std::memcpy(nb->logs(), src->logs(), first * sizeof(double));
     bp = nb;
-    SampleRecord* d = nb->recs() + first;
-    std::size_t s = first;
+    std::size_t d = first, s = first;
     for (const Splice& op : ops) {
-      std::memcpy(d, src->recs() + s, (op.at - s) * sizeof(SampleRecord));
+      move(nb, d, src, s, op.at - s);
       d += op.at - s;
       s = op.at + (op.remove ? 1 : 0);
-      put(d, op);
+      put(nb->recs() + d, op);
       d += op.samples.size();
     }
-    std::memcpy(d, src->recs() + s, (size - s) * sizeof(SampleRecord));
+    move(nb, d, src, s, size - s);
     nb->size = static_cast<std::uint32_t>(new_size);
-    if (src != nb) arena_.release(Block::bytes_for(src->cap));
+    arena_.release(Block::bytes_for(src->cap));
   }
 
   // ---- carry policy ---------------------------------------------------------
@@ -573,7 +584,7 @@ class RunPlane final : public VirtualPlane::Impl {
   template <class Change>
   void edit(Block*& bp, std::size_t a, std::size_t last, EditStats& st, Change&& change) {
     if (carry()) {
-      carry_pass(bp, a, last, st, change, /*spliced=*/false);
+      carry_pass<false>(bp, a, last, st, change);
       return;
     }
     save_runs(*bp, a);
@@ -593,11 +604,15 @@ class RunPlane final : public VirtualPlane::Impl {
     finish_paper(bp, a, st);
   }
 
-  template <class Change>
-  void carry_pass(Block*& bp, std::size_t a, std::size_t last, EditStats& st, Change&& change, bool spliced) {
+  // `Spliced`: records from a on were spliced in or moved (no unchanged
+  // prefix to stop at; fresh records have no old run).
+  template <bool Spliced, class Change>
+  void carry_pass(Block*& bp, std::size_t a, std::size_t last, EditStats& st, Change&& change) {
+    constexpr bool spliced = Spliced;
     Block& b = *bp;
     SampleRecord* r = b.recs();
     double* lg = b.logs();
+    double* tm = b.terms();
     const int p0 = b.cum_before(a);
     const int old_filled = b.filled;
     double l = b.log_before(a);
@@ -607,12 +622,18 @@ class RunPlane final : public VirtualPlane::Impl {
     std::size_t j = a;
     for (; j < b.size; ++j) {
       SampleRecord& q = r[j];
-      if (j <= last && change(j, q)) ++edited;
-      l += std::log1p(-double(q.opacity));
+      if constexpr (Spliced) {
+        if (q.slot == fresh) tm[j] = term_of(q.opacity);
+      } else if (j <= last && change(j, q)) {
+        tm[j] = term_of(q.opacity);
+        ++edited;
+      }
+      l += tm[j];
       const int old_end = q.slot, old_begin = q.slot - q.count;  // fresh: no old run
       const bool unchanged = !spliced && j > last && l == lg[j];
       lg[j] = l;
-      const int c = carry_.count_near(l, q.slot == fresh ? prev : old_end, prev);
+      // Guess: the sample keeps its count behind the new boundary in front.
+      const int c = carry_.count_near(l, q.slot == fresh ? prev : prev + q.count, prev);
       if (q.slot != fresh) same += static_cast<std::size_t>(std::max(0, std::min(old_end, c) - std::max(old_begin, prev)));
       q.count = static_cast<std::uint16_t>(c - prev);
       q.slot = static_cast<std::uint16_t>(c);
@@ -635,7 +656,7 @@ class RunPlane final : public VirtualPlane::Impl {
         if (old_end == n_ && j >= last && !spliced) {
           // Full before and after: behind, only prefix sums (and no edits) are left.
           for (++j; j < b.size; ++j) {
-            l += std::log1p(-double(r[j].opacity));
+            l += tm[j];
             lg[j] = l;
           }
           break;
@@ -657,7 +678,7 @@ class RunPlane final : public VirtualPlane::Impl {
     const int old_filled = bp->filled;
     splice(bp, ops);
     bp->filled = static_cast<std::uint16_t>(old_filled);
-    carry_pass(bp, ops.front().at, 0, st, [](std::size_t, SampleRecord&) { return false; }, /*spliced=*/true);
+    carry_pass<true>(bp, ops.front().at, 0, st, [](std::size_t, SampleRecord&) { return false; });
   }
 
   void scale(Block*& bp, const Selection& sel, std::uint64_t mask, double factor, EditStats& st) {
@@ -674,8 +695,10 @@ class RunPlane final : public VirtualPlane::Impl {
     while (a < b.size && r[a].id <= sel.id_hi && !changes(r[a])) ++a;
     if (a == b.size || r[a].id > sel.id_hi) return;
     const std::size_t last = r[b.size - 1].id <= sel.id_hi ? b.size - 1 : lower_bound(b, sel.id_hi + 1) - 1;
+    // Records a..last are those in the depth range: only the class is left to test.
+    const bool every_class = sel.classes.none();
     edit(bp, a, last, st, [&](std::size_t, SampleRecord& q) {
-      if (q.id < sel.id_lo || q.id > sel.id_hi || !sel.takes_class(q.class_id)) return false;
+      if (!every_class && !sel.classes.test(q.class_id)) return false;
       const auto o = static_cast<float>(std::min(1.0, factor * double(q.opacity)));
       if (o == q.opacity) return false;
       q.opacity = o;
@@ -710,7 +733,8 @@ class RunPlane final : public VirtualPlane::Impl {
     double l = b.log_before(a);
     int c = b.cum_before(a);
     for (std::size_t j = a; j < b.size; ++j) {
-      l += std::log1p(-double(r[j].opacity));
+      b.terms()[j] = term_of(r[j].opacity);
+      l += b.terms()[j];
       b.logs()[j] = l;
       c += r[j].count;
       r[j].slot = static_cast<std::uint16_t>(c);
@@ -798,7 +822,9 @@ class RunPlane final : public VirtualPlane::Impl {
       if (!(b.classes & class_bit(r[j].class_id))) return "class mask misses a record's class";
       if (r[j].slot == fresh || r[j].slot < prev || r[j].slot > n_) return "runs not in path order";
       if (r[j].slot - prev != r[j].count) return "sample count differs from its run";
-      l += std::log1p(-double(r[j].opacity));
+      const double t = std::log1p(-double(r[j].opacity));
+      if (!(b.terms()[j] == t)) return "cached log1p(-O) differs from the record's opacity";
+      l += t;
       if (b.logs()[j] != l) return "prefix sum of log1p(-O) differs from the records'";
       if (carry() && r[j].slot != carry_filled(l, n_)) return "count differs from the carry policy's";
       prev = r[j].slot;
@@ -815,6 +841,16 @@ class RunPlane final : public VirtualPlane::Impl {
 };
 
 }  // namespace
+
+// The OR of the bitset's four words: class c lands on bit c & 63, as
+// class_bit puts it.
+std::uint64_t fold_classes(const std::bitset<256>& classes) {
+  if (classes.none()) return ~std::uint64_t(0);
+  static const std::bitset<256> word(~std::uint64_t(0));
+  std::uint64_t m = 0;
+  for (int k = 0; k < 4; ++k) m |= ((classes >> (64 * k)) & word).to_ullong();
+  return m;
+}
 
 std::unique_ptr<VirtualPlane::Impl> make_run_plane(const PlaneConfig& config) {
   return std::make_unique<RunPlane>(config);

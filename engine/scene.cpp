@@ -193,7 +193,7 @@ bool Scene::sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, 
 }
 
 RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
-                    bool terminate, Keep keep, std::vector<Sample>& out, Counters& counters) const {
+                    double stop, Keep keep, std::vector<Sample>& out, Counters& counters) const {
   auto zero = [&](std::uint32_t key) {
     Sample z;
     z.class_id = no_class;
@@ -278,7 +278,7 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
       out.push_back(s);
       ++counters.composited;
       log_t += std::log1p(-s.opacity);
-      if (terminate && log_t < stop_) {
+      if (log_t < stop) {
         ++counters.terminated;
         return {j + static_cast<std::uint32_t>(f), true};
       }
@@ -292,12 +292,17 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
 
 RayEnd Scene::walk(const SceneState& state, int x, int y, std::uint32_t from, double log_t, std::vector<Sample>& out,
                    Counters& counters, Keep keep) const {
-  return march(state, x, y, from, UINT32_MAX, log_t, true, keep, out, counters);
+  return march(state, x, y, from, UINT32_MAX, log_t, stop_, keep, out, counters);
+}
+
+RayEnd Scene::walk_to(const SceneState& state, int x, int y, std::uint32_t from, double log_t, double stop_log_t,
+                      std::vector<Sample>& out, Counters& counters) const {
+  return march(state, x, y, from, UINT32_MAX, log_t, stop_log_t, Keep::visible, out, counters);
 }
 
 void Scene::walk_range(const SceneState& state, int x, int y, std::uint32_t lo, std::uint32_t hi,
                        std::vector<Sample>& out, Counters& counters, Keep keep) const {
-  march(state, x, y, lo, hi, 0.0, false, keep, out, counters);
+  march(state, x, y, lo, hi, 0.0, -std::numeric_limits<double>::infinity(), keep, out, counters);
 }
 
 }  // namespace vplane::engine

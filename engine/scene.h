@@ -183,6 +183,11 @@ class Scene {
   // termination threshold. Samples carry their edited opacities.
   RayEnd walk(const SceneState& state, int x, int y, std::uint32_t from, double log_t, std::vector<Sample>& out,
               Counters& counters, Keep keep = Keep::visible) const;
+  // The same, stopping after the sample that brings the log transmittance
+  // below `stop_log_t` instead of log(termination) (the virtual plane stops
+  // where its net is full).
+  RayEnd walk_to(const SceneState& state, int x, int y, std::uint32_t from, double log_t, double stop_log_t,
+                 std::vector<Sample>& out, Counters& counters) const;
   // The samples of the segments with keys in [lo, hi), no termination.
   void walk_range(const SceneState& state, int x, int y, std::uint32_t lo, std::uint32_t hi,
                   std::vector<Sample>& out, Counters& counters, Keep keep = Keep::visible) const;
@@ -211,10 +216,11 @@ class Scene {
   };
   static constexpr std::size_t max_levels = 17;
 
-  // Walks segments of keys [from, hi) front to back; `terminate` enables the
-  // early stop. The shared body of walk and walk_range.
+  // Walks segments of keys [from, hi) front to back, stopping after the
+  // sample that brings log_t below `stop` (-inf: no early stop). The shared
+  // body of walk, walk_to and walk_range.
   RayEnd march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
-               bool terminate, Keep keep, std::vector<Sample>& out, Counters& counters) const;
+               double stop, Keep keep, std::vector<Sample>& out, Counters& counters) const;
   // ratio > 0: the opacity corrected for that spacing ratio; 0: as the
   // transfer function gives it.
   bool sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s, double ratio) const;

@@ -45,17 +45,26 @@ class CarryTable {
     while (c < n_ && u_[static_cast<std::size_t>(c)] <= u) ++c;
     return c;
   }
-  // The same count, given a guess (the count before an edit) and a count
-  // known not to exceed it: two compares when the guess is right, a binary
-  // search on the side it is wrong otherwise.
+  // The same count, given a guess (a sample's count before an edit, placed
+  // after the new count in front of it) and a count known not to exceed
+  // it: a few compares when the guess is near, then a binary search on the
+  // side it is wrong.
   int count_near(double log_t, int guess, int at_least) const {
     const double u = -log_t;
     const double* b = u_.data();
-    const int c = guess < at_least ? at_least : (guess > n_ ? n_ : guess);
-    if (c > at_least && !(b[c - 1] <= u))  // count < c
+    int c = guess < at_least ? at_least : (guess > n_ ? n_ : guess);
+    if (c > at_least && !(b[c - 1] <= u)) {  // count < c
+      for (int i = 0; i < 3; ++i) {
+        --c;
+        if (c == at_least || b[c - 1] <= u) return c;
+      }
       return static_cast<int>(std::upper_bound(b + at_least, b + c - 1, u) - b);
-    if (c == n_ || !(b[c] <= u)) return c;
-    return static_cast<int>(std::upper_bound(b + c + 1, b + n_, u) - b);
+    }
+    for (int i = 0; i < 3; ++i) {
+      if (c == n_ || !(b[c] <= u)) return c;
+      ++c;
+    }
+    return static_cast<int>(std::upper_bound(b + c, b + n_, u) - b);
   }
   // A log transmittance below this fills the net: count(l) == cells()
   // exactly when l < full_below().

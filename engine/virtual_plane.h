@@ -91,12 +91,19 @@ struct Selection {
   const std::vector<std::uint8_t>* mask = nullptr;  // width*height, non-zero = in
   std::bitset<256> classes;
   std::uint32_t id_lo = 0, id_hi = UINT32_MAX;
+  // fold_classes(classes), set once by a caller that selects pixel by
+  // pixel (scale_pixel); 0: folded on every call.
+  std::uint64_t folded = 0;
 
   bool takes_class(std::uint8_t c) const { return classes.none() || classes.test(c); }
   bool takes_sample(const SampleRecord& r) const {
     return r.id >= id_lo && r.id <= id_hi && takes_class(r.class_id);
   }
 };
+
+// The classes folded onto 64 bits (bit c mod 64; all ones for no classes =
+// every class): what a pixel's class mask is tested against.
+std::uint64_t fold_classes(const std::bitset<256>& classes);
 
 // A pixel whose vacant cells grew: its ray must be continued from where it
 // stopped, into `vacant` cells (the reduction tool's "continue this ray").

@@ -8,6 +8,7 @@
 #include <optional>
 
 #include "engine/renderer.h"
+#include "engine/tool_math.h"
 
 namespace vplane::engine {
 
@@ -15,10 +16,25 @@ namespace {
 
 class VpRenderer final : public Renderer {
  public:
-  VpRenderer(const Scene& scene, const SceneState& state, const PlaneConfig& config)
+  VpRenderer(const Scene& scene, const SceneState& state, const PlaneConfig& config, bool stop_at_full)
       : Renderer(scene, state), config_(config) {
     config_.width = scene.width();
     config_.height = scene.height();
+    // Carry policy: no sample behind the point where round(N (1 - T)) = N
+    // can own a cell, so rays stop there (the image is the same bit for
+    // bit) and the plane drops what an edit leaves behind a full net; a
+    // later edit that reopens cells continues the ray.
+    // When the scene's own threshold stops rays first (above 1 / (2N)),
+    // that threshold rules, as for the other methods, and nothing is dropped.
+    stop_ = scene.stop_log_t();
+    config_.stop_at_full = false;
+    if (config_.policy == Policy::carry && stop_at_full) {
+      const double full = CarryTable(config_.rate * config_.rate).full_below();
+      if (full > stop_) {
+        config_.stop_at_full = true;
+        stop_ = full;
+      }
+    }
   }
 
   Method method() const override { return Method::vp; }
@@ -29,7 +45,7 @@ class VpRenderer final : public Renderer {
     for_pixels(0, 0, config_.width, config_.height, counters, [&](int x, int y, Counters& c) {
       thread_local std::vector<Sample> s;
       s.clear();
-      ends_[index(x, y)] = scene_.walk(state_, x, y, 0, 0.0, s, c);
+      ends_[index(x, y)] = scene_.walk_to(state_, x, y, 0, 0.0, stop_, s, c);
       if (!s.empty()) c.cells_written += plane_->fill(x, y, s);
     });
   }
@@ -39,21 +55,20 @@ class VpRenderer final : public Renderer {
     if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
     state_.edits.push_back(e);
     const int w = config_.width;
+    if (e.key_hi == 0) return;
+    // The selection is tested inside the plane's pass; the region here.
+    Selection sel;
+    sel.classes = e.classes;
+    sel.id_lo = e.key_lo;
+    sel.id_hi = e.key_hi - 1;
+    sel.folded = fold_classes(sel.classes);
     for_pixels(e.region.x0, e.region.y0, e.region.x1, e.region.y1, counters, [&](int x, int y, Counters& c) {
       if (!e.region.contains(x, y, w)) return;
-      thread_local std::vector<std::pair<std::size_t, double>> changes;
-      changes.clear();
-      const auto recs = plane_->samples(x, y);
-      for (std::size_t j = 0; j < recs.size(); ++j) {
-        const SampleRecord& r = recs[j];
-        if (!e.selects(x, y, w, r.class_id, r.id)) continue;
-        const double o = std::min(1.0, e.factor * double(r.opacity));
-        if (static_cast<float>(o) != r.opacity) changes.emplace_back(j, o);
-      }
-      if (changes.empty()) return;
-      const EditStats st = plane_->set_opacities_at(x, y, changes);
+      const EditStats st = plane_->scale_pixel(x, y, sel, e.factor);
+      if (st.pixels == 0) return;
       c.cells_written += st.cells_written;
       ++c.pixels;
+      note_dropped(st, ends_[index(x, y)]);
       continue_ray(x, y, c);
     });
   }
@@ -85,7 +100,9 @@ class VpRenderer final : public Renderer {
   }
 
   std::unique_ptr<Renderer> clone() const override {
-    auto c = std::make_unique<VpRenderer>(scene_, state_, config_);
+    auto c = std::make_unique<VpRenderer>(scene_, state_, config_, true);
+    c->config_ = config_;
+    c->stop_ = stop_;
     if (plane_) c->plane_.emplace(plane_->clone());
     c->ends_ = ends_;
     return c;
@@ -99,7 +116,7 @@ class VpRenderer final : public Renderer {
   // Continues pixel (x, y)'s ray with the current state.
   auto walker(int x, int y, Counters& c) {
     return [this, x, y, &c](std::uint32_t from, double log_t, std::vector<Sample>& out) {
-      return scene_.walk(state_, x, y, from, log_t, out, c);
+      return scene_.walk_to(state_, x, y, from, log_t, stop_, out, c);
     };
   }
   // Refinement r of one pixel, from the state `before` it to state_.
@@ -133,22 +150,24 @@ class VpRenderer final : public Renderer {
                        fine.begin() + static_cast<std::ptrdiff_t>(f));
         s = end;
       }
-    apply_refinement(*plane_, x, y, reps, added, ends_[index(x, y)], scene_.stop_log_t(), c, walker(x, y, c));
+    apply_refinement(*plane_, x, y, reps, added, ends_[index(x, y)], stop_, c, walker(x, y, c));
   }
 
   void continue_ray(int x, int y, Counters& c) {
-    continue_reopened(*plane_, ends_[index(x, y)], x, y, scene_.stop_log_t(), c, walker(x, y, c));
+    continue_reopened(*plane_, ends_[index(x, y)], x, y, stop_, c, walker(x, y, c));
   }
 
   PlaneConfig config_;
+  double stop_;  // log transmittance where rays stop: the net full, or the scene's threshold
   std::optional<VirtualPlane> plane_;
   std::vector<RayEnd> ends_;
 };
 
 }  // namespace
 
-std::unique_ptr<Renderer> make_vp_renderer(const Scene& scene, const SceneState& state, const PlaneConfig& config) {
-  return std::make_unique<VpRenderer>(scene, state, config);
+std::unique_ptr<Renderer> make_vp_renderer(const Scene& scene, const SceneState& state, const PlaneConfig& config,
+                                           bool stop_at_full) {
+  return std::make_unique<VpRenderer>(scene, state, config, stop_at_full);
 }
 
 }  // namespace vplane::engine

@@ -40,4 +40,7 @@ if bench_dep.found()
   bench_vp = executable('bench_virtual_plane', files('bench/bench_virtual_plane.cpp'),
     include_directories : top_inc, dependencies : [engine_dep, bench_dep])
   benchmark('virtual_plane', bench_vp, timeout : 1800)
+  bench_edits = executable('bench_edits', files('bench/bench_edits.cpp'),
+    include_directories : top_inc, dependencies : [engine_dep, bench_dep])
+  benchmark('edits', bench_edits, timeout : 1800)
 endif

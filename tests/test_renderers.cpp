@@ -117,17 +117,23 @@ double max_diff(const std::vector<glm::vec4>& a, const std::vector<glm::vec4>& b
   return m;
 }
 
-void check_sequence(const World& w, const engine::RendererOptions& ro, std::uint64_t seed, double termination) {
+void check_sequence(const World& w, const engine::RendererOptions& ro, std::uint64_t seed, double termination,
+                    bool expect_continued = true) {
   const engine::Scene& sc = *w.scene;
   auto exact = engine::make_renderer(engine::Method::exact, sc, w.base);
   auto vp = engine::make_renderer(engine::Method::vp, sc, w.base, ro);
+  // The same plane with rays walked to the scene's threshold and every
+  // sample kept behind a full net: the images must not differ by a bit.
+  engine::RendererOptions keep_all = ro;
+  keep_all.vp_stop_at_full = false;
+  auto vp_all = engine::make_renderer(engine::Method::vp, sc, w.base, keep_all);
   auto sb = engine::make_renderer(engine::Method::sb, sc, w.base);
   auto sa = engine::make_renderer(engine::Method::sb_array, sc, w.base);
   engine::RendererOptions visible;
   visible.sb_samples = engine::Keep::visible;
   auto sbv = engine::make_renderer(engine::Method::sb, sc, w.base, visible);
   auto sav = engine::make_renderer(engine::Method::sb_array, sc, w.base, visible);
-  const std::vector<engine::Renderer*> all{exact.get(), vp.get(), sb.get(), sa.get(), sbv.get(), sav.get()};
+  const std::vector<engine::Renderer*> all{exact.get(), vp.get(), vp_all.get(), sb.get(), sa.get(), sbv.get(), sav.get()};
   engine::Counters c;
   for (auto* r : all) r->render(c);
   const int n = ro.plane.rate * ro.plane.rate;
@@ -160,6 +166,8 @@ void check_sequence(const World& w, const engine::RendererOptions& ro, std::uint
           }
     }
     ASSERT_EQ(vp->validate(), "") << "step " << k;
+    ASSERT_EQ(vp_all->validate(), "") << "step " << k;
+    ASSERT_EQ(vp->image(), vp_all->image()) << "stopping rays at a full net changed the image at step " << k;
     const auto e = exact->image(), v = vp->image(), b = sb->image(), a = sa->image();
     EXPECT_LE(max_diff(b, e), 2e-6) << "sb step " << k;
     EXPECT_LE(max_diff(a, e), 2e-6) << "sb-array step " << k;
@@ -169,7 +177,7 @@ void check_sequence(const World& w, const engine::RendererOptions& ro, std::uint
     if (k == steps.size()) {
       EXPECT_GE(changed, steps.size() / 3);
       EXPECT_GT(refined, 0u);
-      if (termination > 0.0) {
+      if (termination > 0.0 && expect_continued) {
         EXPECT_GT(continued, 0u);
       }
     }
@@ -216,6 +224,13 @@ TEST(Renderers, SeededSequencesWithEarlyTermination) {
   const World w = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o);
   check_sequence(w, plane(8), 21, o.termination);
   check_sequence(w, plane(4, engine::Layout::compact, engine::Policy::paper), 22, o.termination);
+  // The default threshold lies behind a full net (1e-4 < 1 / (2N)): vp's
+  // rays stop where the net fills and edits drop what lies behind it.
+  engine::SceneOptions d;
+  const World wd = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), d);
+  check_sequence(wd, plane(8), 23, d.termination, false);
+  check_sequence(wd, plane(4), 24, d.termination, false);
+  check_sequence(wd, plane(16, engine::Layout::faithful), 25, d.termination, false);
 }
 
 TEST(Renderers, SeededSequencesOrthoAndPerspective) {
@@ -265,7 +280,7 @@ TEST(Renderers, RefiningEverythingReproducesADirectFineRender) {
 TEST(Renderers, EditsSampleTheVolumeOnlyWhereTheMethodNeedsIt) {
   auto v = shells(5);
   engine::SceneOptions o;
-  o.termination = 0.0;  // no ray stops early: nothing to continue
+  o.termination = 0.0;  // no ray stops early: nothing to continue (but vp's stop at a full net)
   const World w = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o);
   const int W = w.scene->width(), H = w.scene->height();
   for (auto m : {engine::Method::vp, engine::Method::sb, engine::Method::sb_array}) {
@@ -279,14 +294,21 @@ TEST(Renderers, EditsSampleTheVolumeOnlyWhereTheMethodNeedsIt) {
     e.factor = 0.0;
     engine::Counters c1;
     r->edit(e, c1);
-    EXPECT_EQ(c1.samples, 0u) << engine::method_name(m);
+    // vp's rays stopped where the net was full: removing the skin reopens
+    // cells and continues them, and only them.
+    if (m == engine::Method::vp) {
+      EXPECT_GT(c1.continued, 0u);
+      EXPECT_LE(c1.samples + c1.skipped, c1.continued * static_cast<std::uint64_t>(v->dims().z));
+    } else {
+      EXPECT_EQ(c1.samples, 0u) << engine::method_name(m);
+    }
     EXPECT_GT(c1.pixels, 0u);
     e.factor = 2.5;
     e.classes.reset();
     e.classes.set(cls("heart"));
     engine::Counters c2;
     r->edit(e, c2);
-    EXPECT_EQ(c2.samples, 0u);
+    EXPECT_EQ(c2.samples, 0u);  // an intensification never continues a ray
     if (m == engine::Method::vp) {
       EXPECT_GT(c2.cells_written, 0u);
     } else {
@@ -302,7 +324,8 @@ TEST(Renderers, EditsSampleTheVolumeOnlyWhereTheMethodNeedsIt) {
     engine::Counters c3;
     r->refine(f, c3);
     EXPECT_GT(c3.samples, 0u);
-    EXPECT_LE(c3.samples + c3.skipped, 10u * 6u * 10u) << engine::method_name(m);
+    EXPECT_LE(c3.samples + c3.skipped, 10u * 6u * 10u + c3.continued * static_cast<std::uint64_t>(v->dims().z))
+        << engine::method_name(m);
   }
   // With early termination, a reduction continues exactly the rays whose
   // pixels it reopened, from where they stopped.
