@@ -44,7 +44,8 @@ inline Method reference_method(Method m) { return is_splat(m) ? Method::splat_ex
 
 // Bytes held, by structure, as the structures count them. `parts` add up
 // to the total; `info` are other views of the same bytes (e.g. nodes by
-// sizeof, where `parts` has them as the heap holds them), not added.
+// sizeof, where `parts` has them as the heap holds them) or the sizes they
+// are made of (bytes per node), not added.
 struct Bytes {
   std::vector<std::pair<std::string, std::size_t>> parts;
   std::vector<std::pair<std::string, std::size_t>> info;

@@ -8,12 +8,12 @@ namespace vplane::engine {
 
 SampleNodeData make_node(const Sample& s) {
   SampleNodeData n;
-  n.r = s.colour.r;
-  n.g = s.colour.g;
-  n.b = s.colour.b;
+  n.r = quantize_channel(s.colour.r);
+  n.g = quantize_channel(s.colour.g);
+  n.b = quantize_channel(s.colour.b);
+  n.class_id = s.class_id;
   n.opacity = static_cast<float>(sanitize_opacity(s.opacity));
   n.object_num = static_cast<std::int32_t>(s.id);
-  n.class_id = s.class_id;
   return n;
 }
 

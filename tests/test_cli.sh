@@ -217,9 +217,13 @@ bad "render bad --rate" "--rate" render sloth.vdb --rate 65 --out bad.png
 bad "render bad --method" "--method" render sloth.vdb --method magic --out bad.png
 bad "render unknown image format" bad.xyz render sloth.vdb --out bad.xyz
 bad "render missing directory" no/dir/bad.png render sloth.vdb --out no/dir/bad.png
+# The sample buffers keep 8-bit colours: each channel within 0.5/255 of
+# exact (times the pixel's alpha), plus float round-off.
 for m in sb sb-array; do
   ok "render $m" render --volume sloth.vdb --method $m --compress z --out r.exr --stats r.json &&
-    expect_stdout "render $m matches exact" "rmse 0.000000"
+    if awk '/^error against exact: rmse/ { gsub(",", ""); found = 1; if ($5 + 0 > 0.5 / 255 || $8 + 0 > 0.5 / 255 + 2e-6) bad = 1 }
+            END { exit !found || bad }' "$out"; then
+      passed=$((passed + 1)); else fail "render $m: not exact up to 8-bit colours: $(head -c 300 "$out")"; fi
   if /usr/bin/python3 -c "import json,sys; d=json.load(open('r.json')); sys.exit(0 if all(k in d for k in ('seconds','samples','cells_written','bytes','peak_rss')) else 1)"; then
     passed=$((passed + 1)); else fail "render $m: --stats lacks keys"; fi
   if oiiotool --info -v r.exr 2>/dev/null | grep -q "float"; then passed=$((passed + 1)); else fail "render $m: EXR is not float"; fi
@@ -276,8 +280,9 @@ for s in initial reduction intensification refinement; do
     [ -s "demo/$s-$m.exr" ] && [ -s "demo/$s-$m.png" ] || fail "protocol: demo/$s-$m.exr/.png missing"
   done
 done
-# sb and sb-array equal exact at every step; vp's error is small.
-if awk -F, '/^#/ || $1 == "step" { next } ($2 == "sb" || $2 == "sb-array") && $11 > 2e-6 { bad = 1 } $2 == "vp" && $11 > 0.1 { bad = 1 } END { exit bad }' demo/steps.csv; then
+# sb and sb-array equal exact at every step up to their 8-bit colours
+# (0.5/255 plus round-off); vp's error is small.
+if awk -F, '/^#/ || $1 == "step" { next } ($2 == "sb" || $2 == "sb-array") && $11 > 0.5 / 255 + 2e-6 { bad = 1 } $2 == "vp" && $11 > 0.1 { bad = 1 } END { exit bad }' demo/steps.csv; then
   passed=$((passed + 1)); else fail "protocol: errors against exact too large: $(cat demo/steps.csv)"; fi
 # The protocol runner takes the splatting methods and measures splat-vp
 # against splat-exact: within the bound at every step.
@@ -419,9 +424,10 @@ if grep -q '^method,run,point,elapsed_s,samples,rmse,level,refined_pixels,pass_e
 for f in reference.png vp_L2.png vp_L1.png vp_L0.png sb_L0.png exact_L0.png; do
   [ -s "pg/$f" ] || fail "progressive: pg/$f not written"
 done
-# Every method ends at level 0: sb and exact with no error, vp within its rounding.
+# Every method ends at level 0: exact with no error, sb within its 8-bit
+# colours (rmse at most 0.5/255), vp within its rounding.
 awk -F, '!/^#/ && $1 != "method" { last[$1] = $6; lvl[$1] = $7 } END {
-  exit !(lvl["vp"] == 0 && lvl["sb"] == 0 && lvl["exact"] == 0 && last["sb"] < 1e-6 && last["exact"] < 1e-6 && last["vp"] < 0.01) }' pg/anytime.csv &&
+  exit !(lvl["vp"] == 0 && lvl["sb"] == 0 && lvl["exact"] == 0 && last["sb"] <= 0.5 / 255 && last["exact"] < 1e-6 && last["vp"] < 0.01) }' pg/anytime.csv &&
   passed=$((passed + 1)) || fail "progressive: the runs do not end at level 0 with the expected error: $(tail -3 pg/anytime.csv)"
 ok "progressive budget" progressive sloth.vdb --levels 2 --budget-s 1e-6 --no-images --out pg2 2>/dev/null &&
   grep -q '| budget |' pg2/anytime.md && [ ! -e pg2/reference.png ] && passed=$((passed + 1)) ||

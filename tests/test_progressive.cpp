@@ -1,9 +1,9 @@
 // The progressive schedule and what it rests on: refining a coarse image
 // all the way to level 0 gives the direct level-0 image (vp within its
-// rounding, sb and exact equal); the region of interest goes first; an
-// all-transparent transfer function takes no sample; a transfer-function
-// change shows on the very next render; images and counters do not depend
-// on the thread count.
+// rounding, sb within its 8-bit colours, exact equal); the region of
+// interest goes first; an all-transparent transfer function takes no
+// sample; a transfer-function change shows on the very next render; images
+// and counters do not depend on the thread count.
 #include <gtest/gtest.h>
 
 #include <algorithm>
@@ -123,8 +123,11 @@ void check_progressive(const engine::Scene& sc, double termination) {
           for (int ch = 0; ch < 3; ++ch) ASSERT_LE(std::abs(img[i][ch] - ex[i][ch]), bound) << x << "," << y;
           ASSERT_LE(std::abs(img[i].a - ex[i].a), 0.5 / n + 1e-6 + slack) << x << "," << y;
         }
-    } else {
+    } else if (m == engine::Method::exact) {
       EXPECT_LE(max_diff(img, ex), 2e-6);
+    } else {
+      // The sample buffers: exact up to their 8-bit colours (tests/worlds.h).
+      EXPECT_LE(sb_excess(img, ex), 0.0);
     }
   }
 }

@@ -1,5 +1,7 @@
 // The three renderers on one sampler, through seeded sequences of edits and
-// refinements: sb and sb-array equal exact, vp is within its rounding bound,
+// refinements: sb and sb-array equal exact up to their 8-bit colours (and
+// each other, and their visible-only variants, bit for bit), vp is within
+// its rounding bound,
 // pixels outside a selection do not change, edits sample the volume only
 // where the method needs it, and images do not depend on the thread count.
 #include <gtest/gtest.h>
@@ -110,13 +112,6 @@ double vp_bound(const engine::Scene& scene, const engine::SceneState& st, int x,
   return engine::carry_bound(std::span<const engine::Sample>(s), n) + 0.5 / 255.0 + 1e-5;
 }
 
-double max_diff(const std::vector<glm::vec4>& a, const std::vector<glm::vec4>& b) {
-  double m = 0.0;
-  for (std::size_t i = 0; i < a.size(); ++i)
-    for (int c = 0; c < 4; ++c) m = std::max(m, double(std::abs(a[i][c] - b[i][c])));
-  return m;
-}
-
 void check_sequence(const World& w, const engine::RendererOptions& ro, std::uint64_t seed, double termination) {
   const engine::Scene& sc = *w.scene;
   auto exact = engine::make_renderer(engine::Method::exact, sc, w.base);
@@ -161,8 +156,10 @@ void check_sequence(const World& w, const engine::RendererOptions& ro, std::uint
     }
     ASSERT_EQ(vp->validate(), "") << "step " << k;
     const auto e = exact->image(), v = vp->image(), b = sb->image(), a = sa->image();
-    EXPECT_LE(max_diff(b, e), 2e-6) << "sb step " << k;
-    EXPECT_LE(max_diff(a, e), 2e-6) << "sb-array step " << k;
+    // The sample buffers' 8-bit colours: within 0.5/255 of exact times the
+    // pixel's alpha, plus round-off (sb_excess, tests/worlds.h).
+    EXPECT_LE(sb_excess(b, e), 0.0) << "sb step " << k;
+    EXPECT_LE(sb_excess(a, e), 0.0) << "sb-array step " << k;
     EXPECT_EQ(b, a) << "sb and sb-array differ at step " << k;
     EXPECT_EQ(sbv->image(), b) << "sb with visible samples only differs at step " << k;
     EXPECT_EQ(sav->image(), b) << "sb-array with visible samples only differs at step " << k;
@@ -257,7 +254,7 @@ TEST(Renderers, RefiningEverythingReproducesADirectFineRender) {
           ASSERT_LE(std::abs(img[i].a - ref[i].a), 0.5 / 64 + 1e-6) << x << "," << y;
         }
     } else {
-      EXPECT_LE(max_diff(img, ref), 2e-6) << engine::method_name(m);
+      EXPECT_LE(sb_excess(img, ref), 0.0) << engine::method_name(m);
     }
   }
 }
@@ -365,6 +362,10 @@ TEST(Renderers, TheSampleBufferHoldsEverySampleAlongTheRay) {
     auto sb = engine::make_renderer(engine::Method::sb, *w.scene, w.base, ro);
     engine::Counters c;
     sb->render(c);
+    // The paper's Samplenode {3 chars, float, int, next}, the class in the
+    // padding: 24 bytes with 64-bit pointers.
+    EXPECT_EQ(sb->bytes().part("bytes per node"), sizeof(engine::NodeList::Node));
+    EXPECT_EQ(sizeof(engine::NodeList::Node), sizeof(void*) == 8 ? 24u : 16u);
     const std::size_t nodes = sb->bytes().part("nodes by sizeof") / sizeof(engine::NodeList::Node);
     // Coarse level: 32 / 2 samples along every ray; visible ones only: as composited.
     if (keep == engine::Keep::all) {
@@ -383,6 +384,39 @@ TEST(Renderers, TheSampleBufferHoldsEverySampleAlongTheRay) {
     }
     EXPECT_EQ(ec.samples, 0u);
   }
+}
+
+TEST(Renderers, SampleBufferEditsReachTheNodesBehindTermination) {
+  // An intensification makes rays terminate sooner; it still applies to
+  // the nodes behind, so a reduction that reopens the rays composites
+  // them with the opacities exact has.
+  auto v = shells(9);
+  engine::SceneOptions o;
+  o.termination = 0.05;
+  const World w = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o);
+  const int W = w.scene->width(), H = w.scene->height();
+  auto exact = engine::make_renderer(engine::Method::exact, *w.scene, w.base);
+  auto sb = engine::make_renderer(engine::Method::sb, *w.scene, w.base);
+  auto sa = engine::make_renderer(engine::Method::sb_array, *w.scene, w.base);
+  engine::Counters c;
+  for (auto* r : {exact.get(), sb.get(), sa.get()}) r->render(c);
+  EXPECT_EQ(sa->bytes().part("bytes per node"), sizeof(engine::NodeArray::Node));
+  EXPECT_EQ(sizeof(engine::NodeArray::Node), 12u);
+  engine::OpacityEdit up;
+  up.region = {0, 0, W, H, nullptr};
+  up.factor = 4.0;
+  engine::OpacityEdit down = up;
+  down.factor = 0.25;
+  down.key_lo = 6;  // behind where the intensified rays stop, some of them
+  std::uint64_t continued = 0;
+  for (const auto& e : {up, down, down}) {
+    engine::Counters ec;
+    for (auto* r : {exact.get(), sb.get(), sa.get()}) r->edit(e, ec);
+    continued += ec.continued;
+    EXPECT_LE(sb_excess(sb->image(), exact->image()), 0.0);
+    EXPECT_EQ(sb->image(), sa->image());
+  }
+  EXPECT_GT(continued, 0u);
 }
 
 TEST(Renderers, EmptySpaceCostsNoCellsAndCloneIsIndependent) {

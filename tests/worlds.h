@@ -1,4 +1,5 @@
-// Test volumes shared by the renderer and progressive tests.
+// Test volumes shared by the renderer and progressive tests, and the
+// tolerance of the sample buffer's images against exact.
 #pragma once
 
 #include <algorithm>
@@ -6,8 +7,10 @@
 #include <cstdint>
 #include <memory>
 #include <random>
+#include <vector>
 
 #include <glm/vec3.hpp>
+#include <glm/vec4.hpp>
 
 #include "datasets/volume.h"
 
@@ -36,6 +39,31 @@ inline std::shared_ptr<vplane::datasets::Volume> shells(std::uint64_t seed, vpla
         v->at(x, y, z) = vals[shell] + noise(rng);
       }
   return v;
+}
+
+// The sample buffer keeps the paper's 8-bit colours: each channel within
+// 0.5/255 of the float colour (quantize_channel rounds c * 255 to the
+// nearest integer). A pixel's colour is sum_i w_i c_i with weights
+// w_i = T_i o_i >= 0 that add up to its alpha, the same weights as exact's
+// (the opacities are not quantized), so each colour channel is within
+// 0.5/255 times the alpha of the exact one; alpha itself only differs by
+// round-off. On top, float round-off (images in float, the running
+// transmittance against exact's log transmittance): 2e-6, the tolerance
+// the sample buffer met with float colours. Returns the largest excess of
+// |sb - exact| over that bound, over every pixel and channel: <= 0 when
+// the images agree as they must.
+inline double sb_excess(const std::vector<glm::vec4>& sb, const std::vector<glm::vec4>& exact) {
+  constexpr double round_off = 2e-6;
+  double worst = -1.0;
+  if (sb.size() != exact.size()) return 1.0;
+  for (std::size_t i = 0; i < sb.size(); ++i) {
+    const double alpha = std::max(sb[i].a, exact[i].a);
+    for (int c = 0; c < 4; ++c) {
+      const double bound = (c < 3 ? 0.5 / 255.0 * alpha : 0.0) + round_off;
+      worst = std::max(worst, std::abs(double(sb[i][c]) - double(exact[i][c])) - bound);
+    }
+  }
+  return worst;
 }
 
 }  // namespace
