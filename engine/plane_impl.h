@@ -17,11 +17,13 @@ struct VirtualPlane::Impl {
   PlaneConfig config;
   SearchPath path;
 
-  virtual std::size_t fill(int x, int y, std::span<const Sample> s) = 0;
+  virtual std::size_t fill(int x, int y, std::span<const Sample> s, std::span<const double> terms) = 0;
   virtual EditStats set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> e) = 0;
   virtual EditStats set_opacities_at(int x, int y, std::span<const std::pair<std::size_t, double>> e) = 0;
   virtual EditStats refine(int x, int y, std::span<const Replacement> r) = 0;
   virtual EditStats insert(int x, int y, std::span<const Sample> s) = 0;
+  virtual EditStats drop_behind_full(int, int) { return {}; }
+  virtual void prefetch(int, int) const {}
   virtual std::unique_ptr<Impl> clone() const = 0;
   virtual EditStats scale_opacity(const Selection& sel, double factor) = 0;
   virtual EditStats scale_pixel(int x, int y, const Selection& sel, double factor) = 0;

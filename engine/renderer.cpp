@@ -8,7 +8,7 @@ namespace vplane::engine {
 
 // Defined next to each renderer.
 std::unique_ptr<Renderer> make_exact_renderer(const Scene&, const SceneState&);
-std::unique_ptr<Renderer> make_vp_renderer(const Scene&, const SceneState&, const PlaneConfig&, bool stop_at_full);
+std::unique_ptr<Renderer> make_vp_renderer(const Scene&, const SceneState&, const PlaneConfig&, VpRays rays);
 std::unique_ptr<Renderer> make_sb_renderer(const Scene&, const SceneState&, bool array, Keep keep);
 std::unique_ptr<Renderer> make_splat_renderer(Method, const Scene&, const SceneState&, const RendererOptions&);
 
@@ -114,6 +114,10 @@ Refinement Renderer::whole(int level) const {
   return r;
 }
 
+std::string_view vp_rays_name(VpRays r) {
+  return r == VpRays::full ? "full" : r == VpRays::threshold ? "threshold" : "keep";
+}
+
 Bytes plane_bytes(const VirtualPlane* plane, const std::vector<RayEnd>& ends) {
   Bytes b;
   if (plane) {
@@ -149,7 +153,7 @@ std::unique_ptr<Renderer> make_renderer(Method m, const Scene& scene, const Scen
   if (state.base < 0 || state.base >= scene.levels()) throw std::invalid_argument("renderer: no such base level");
   switch (m) {
     case Method::exact: return make_exact_renderer(scene, state);
-    case Method::vp: return make_vp_renderer(scene, state, options.plane, options.vp_stop_at_full);
+    case Method::vp: return make_vp_renderer(scene, state, options.plane, options.vp_rays);
     case Method::sb: return make_sb_renderer(scene, state, false, options.sb_samples);
     case Method::sb_array: return make_sb_renderer(scene, state, true, options.sb_samples);
     case Method::splat_exact:

@@ -127,6 +127,21 @@ class Renderer {
   SceneState state_;
 };
 
+enum class VpRays : std::uint8_t {
+  // Rays stop where the net is full (no later sample can own a cell);
+  // edits and refinements drop what they leave behind a full net, and a
+  // later edit that reopens cells continues the ray.
+  full,
+  // Rays run to the scene's threshold, as the other methods' do, so that a
+  // reduction finds the samples behind a full net in the plane instead of
+  // walking the volume again; edits and refinements drop what lies behind
+  // a full net, and a refinement takes no finer sample there.
+  threshold,
+  // Nothing is dropped (what the other two are checked against).
+  keep,
+};
+std::string_view vp_rays_name(VpRays);
+
 struct RendererOptions {
   PlaneConfig plane;  // vp: rate, layout, policy, path (width/height from the scene)
   // sb, sb-array: a node for every sample along the ray, as the paper's
@@ -135,10 +150,9 @@ struct RendererOptions {
   // splat-vp, splat-exact: the footprints and the zoom (splat-vp: nets of
   // K / zoom cells, images at zooms dividing it).
   SplatOptions splat;
-  // vp, carry policy: rays stop where the net is full and edits drop what
-  // lies behind a full net (the images are the same bit for bit; off only
-  // to show that).
-  bool vp_stop_at_full = true;
+  // vp, carry policy: where rays stop and what the plane keeps behind a
+  // full net. The images are the same bit for bit in every mode.
+  VpRays vp_rays = VpRays::threshold;
 };
 
 std::unique_ptr<Renderer> make_renderer(Method method, const Scene& scene, const SceneState& state,

@@ -45,62 +45,60 @@ using plane_detail::record;
 // The slot of a record that has no run yet (spliced in by a refinement).
 constexpr std::uint16_t fresh = plane_detail::no_slot;
 
-// Blocks taken by bumping a pointer through chunks; a chunk is never given
-// back before the plane goes, a block that moves is counted as dead.
-// allocate() is safe from several threads.
+// Blocks taken by bumping a pointer through chunks, each thread through a
+// chunk of its own (no shared counter on the way); a chunk is never given
+// back before the plane goes, a block that moves is left dead.
 class Arena {
  public:
-  Arena() = default;
+  Arena() : id_(next_id()) {}
   Arena(const Arena&) = delete;
   Arena& operator=(const Arena&) = delete;
   ~Arena() {
-    for (Chunk* c : chunks_) {
-      delete[] c->mem;
-      delete c;
-    }
+    for (const Chunk& c : chunks_) delete[] c.mem;
   }
 
   void* allocate(std::size_t n) {
     n = (n + 15) & ~std::size_t(15);
-    for (;;) {
-      Chunk* c = current_.load(std::memory_order_acquire);
-      if (c) {
-        const std::size_t off = c->used.fetch_add(n, std::memory_order_relaxed);
-        if (off + n <= c->size) return c->mem + off;
-      }
+    Local& l = local();
+    if (l.arena != id_ || std::size_t(l.end - l.at) < n) {
       std::lock_guard<std::mutex> lock(mutex_);
-      if (current_.load(std::memory_order_relaxed) != c) continue;  // another thread made one
-      const std::size_t last = c ? c->size : 0;
-      auto* nc = new Chunk;
-      nc->size = std::max(n, std::clamp<std::size_t>(2 * last, std::size_t(64) << 10, std::size_t(4) << 20));
-      nc->mem = new std::byte[nc->size];
-      chunks_.push_back(nc);
-      current_.store(nc, std::memory_order_release);
+      const std::size_t last = chunks_.empty() ? 0 : chunks_.back().size;
+      const std::size_t size = std::max(n, std::clamp<std::size_t>(2 * last, std::size_t(64) << 10, std::size_t(4) << 20));
+      chunks_.push_back({new std::byte[size], size});
+      l = {id_, chunks_.back().mem, chunks_.back().mem + size};
     }
+    void* p = l.at;
+    l.at += n;
+    return p;
   }
-  void release(std::size_t n) { dead_.fetch_add((n + 15) & ~std::size_t(15), std::memory_order_relaxed); }
-  // Bytes of every chunk, and of those not in a live block.
+  // Bytes of every chunk.
   std::size_t held() const {
     std::size_t s = 0;
-    for (const Chunk* c : chunks_) s += c->size;
-    return s;
-  }
-  std::size_t unused() const {
-    std::size_t s = dead_.load(std::memory_order_relaxed);
-    for (const Chunk* c : chunks_) s += c->size - std::min(c->size, c->used.load(std::memory_order_relaxed));
+    for (const Chunk& c : chunks_) s += c.size;
     return s;
   }
 
  private:
   struct Chunk {
-    std::byte* mem = nullptr;
-    std::size_t size = 0;
-    std::atomic<std::size_t> used{0};
+    std::byte* mem;
+    std::size_t size;
   };
+  struct Local {
+    std::uint64_t arena = 0;  // which arena the chunk below belongs to
+    std::byte* at = nullptr;
+    std::byte* end = nullptr;
+  };
+  static Local& local() {
+    thread_local Local l;
+    return l;
+  }
+  static std::uint64_t next_id() {
+    static std::atomic<std::uint64_t> n{0};
+    return ++n;
+  }
+  std::uint64_t id_;
   std::mutex mutex_;
-  std::vector<Chunk*> chunks_;
-  std::atomic<Chunk*> current_{nullptr};
-  std::atomic<std::size_t> dead_{0};
+  std::vector<Chunk> chunks_;
 };
 
 // One pixel: this header, then `cap` records, then `cap` prefix sums.
@@ -172,9 +170,10 @@ class RunPlane final : public VirtualPlane::Impl {
         n_(path.cells()),
         carry_(n_),
         truncate_(c.stop_at_full && c.policy == Policy::carry),
-        pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height), nullptr) {}
+        pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height), nullptr),
+        masks_(pixels_.size(), 0) {}
 
-  std::size_t fill(int x, int y, std::span<const Sample> in) override {
+  std::size_t fill(int x, int y, std::span<const Sample> in, std::span<const double> terms) override {
     if (in.empty()) return 0;
     Block*& bp = slot(x, y);
     // Check the whole batch before touching the pixel: a bad batch changes nothing.
@@ -192,9 +191,10 @@ class RunPlane final : public VirtualPlane::Impl {
     double l = b.log_t();
     int filled = b.filled;
     const int before = filled;
-    for (const Sample& s : in) {
-      SampleRecord q = record(s);
-      tm[b.size] = term_of(q.opacity);
+    for (std::size_t i = 0; i < in.size(); ++i) {
+      SampleRecord q = record(in[i]);
+      // The walk's log1p(-O) of the same float-valued opacity, or our own.
+      tm[b.size] = terms.empty() ? term_of(q.opacity) : terms[i];
       l += tm[b.size];
       int c = filled;
       if (filled < n_) c = carry() ? carry_.count_from(l, filled) : filled + paper_share(n_ - filled, q.opacity);
@@ -206,6 +206,7 @@ class RunPlane final : public VirtualPlane::Impl {
       r[b.size++] = q;
     }
     b.filled = static_cast<std::uint16_t>(filled);
+    masks_[index(x, y)] = b.classes;
     return static_cast<std::size_t>(filled - before);
   }
 
@@ -265,7 +266,7 @@ class RunPlane final : public VirtualPlane::Impl {
       for (int x = x0; x < x1; ++x) {
         const std::size_t pi = static_cast<std::size_t>(y) * config.width + x;
         if (sel.mask && !(*sel.mask)[pi]) continue;
-        if (!pixels_[pi]) continue;
+        if (!pixels_[pi] || !(masks_[pi] & mask)) continue;
         const std::size_t reopened = st.reopened;
         scale(pixels_[pi], sel, mask, factor, st);
         if (st.reopened > reopened) st.continuations.push_back({x, y, n_ - pixels_[pi]->filled});
@@ -277,7 +278,9 @@ class RunPlane final : public VirtualPlane::Impl {
     EditStats st;
     plane_detail::check_factor(factor);
     Block*& bp = slot(x, y);
-    if (bp) scale(bp, sel, class_mask(sel), factor, st);
+    const std::uint64_t mask = class_mask(sel);
+    // O(1) and without touching the pixel's block: no record of a selected class.
+    if (bp && (masks_[index(x, y)] & mask)) scale(bp, sel, mask, factor, st);
     return st;
   }
 
@@ -317,6 +320,7 @@ class RunPlane final : public VirtualPlane::Impl {
       for (std::size_t k = ops.size(); k-- > 0;) paper_refine(bp, ops[k]);
       finish_paper(bp, ops.front().at, st);
     }
+    masks_[index(x, y)] = bp->classes;
     return st;
   }
 
@@ -367,6 +371,29 @@ class RunPlane final : public VirtualPlane::Impl {
         }
       finish_paper(bp, ops.front().at, st);
     }
+    masks_[index(x, y)] = bp->classes;
+    return st;
+  }
+
+  void prefetch(int x, int y) const override {
+    if (x < 0 || y < 0 || x >= config.width || y >= config.height) return;
+    if (const Block* b = pixels_[index(x, y)]) {
+      __builtin_prefetch(b);
+      __builtin_prefetch(reinterpret_cast<const char*>(b) + 64);
+    }
+  }
+
+  EditStats drop_behind_full(int x, int y) override {
+    EditStats st;
+    Block* b = find(x, y);
+    if (!truncate_ || !b || b->filled < n_) return st;
+    const SampleRecord* r = b->recs();
+    const std::size_t f = static_cast<std::size_t>(
+        std::lower_bound(r, r + b->size, n_, [](const SampleRecord& q, int v) { return int(q.slot) < v; }) - r);
+    if (f + 1 < b->size) {
+      st.dropped_from = r[f + 1].id;
+      b->size = static_cast<std::uint32_t>(f + 1);
+    }
     return st;
   }
 
@@ -384,6 +411,7 @@ class RunPlane final : public VirtualPlane::Impl {
       std::memcpy(nb->terms(), b->terms(), b->size * sizeof(double));
       c->pixels_[i] = nb;
     }
+    c->masks_ = masks_;
     return c;
   }
 
@@ -459,6 +487,7 @@ class RunPlane final : public VirtualPlane::Impl {
     if (x < 0 || y < 0 || x >= config.width || y >= config.height)
       throw std::out_of_range("virtual plane: pixel outside the plane");
   }
+  std::size_t index(int x, int y) const { return static_cast<std::size_t>(y) * config.width + x; }
   Block* find(int x, int y) const {
     check_xy(x, y);
     return pixels_[static_cast<std::size_t>(y) * config.width + x];
@@ -494,7 +523,6 @@ class RunPlane final : public VirtualPlane::Impl {
       std::memcpy(nb->recs(), bp->recs(), bp->size * sizeof(SampleRecord));
       std::memcpy(nb->logs(), bp->logs(), bp->size * sizeof(double));
       std::memcpy(nb->terms(), bp->terms(), bp->size * sizeof(double));
-      arena_.release(Block::bytes_for(bp->cap));
     }
     bp = nb;
   }
@@ -573,7 +601,6 @@ class RunPlane final : public VirtualPlane::Impl {
     }
     move(nb, d, src, s, size - s);
     nb->size = static_cast<std::uint32_t>(new_size);
-    arena_.release(Block::bytes_for(src->cap));
   }
 
   // ---- carry policy ---------------------------------------------------------
@@ -628,7 +655,17 @@ class RunPlane final : public VirtualPlane::Impl {
         tm[j] = term_of(q.opacity);
         ++edited;
       }
-      l += tm[j];
+      const double t = tm[j];
+      if (t == 0.0 && j <= last) {
+        // A transparent sample (a reduction to 0): the prefix and so the
+        // count in front are unchanged, its run is empty. (Behind the last
+        // edit it falls to the unchanged-prefix exit below instead.)
+        lg[j] = l;
+        q.count = 0;
+        q.slot = static_cast<std::uint16_t>(prev);
+        continue;
+      }
+      l += t;
       const int old_end = q.slot, old_begin = q.slot - q.count;  // fresh: no old run
       const bool unchanged = !spliced && j > last && l == lg[j];
       lg[j] = l;
@@ -838,6 +875,7 @@ class RunPlane final : public VirtualPlane::Impl {
   bool truncate_;
   Arena arena_;
   std::vector<Block*> pixels_;
+  std::vector<std::uint64_t> masks_;  // each pixel's Block::classes, beside the pointer
 };
 
 }  // namespace

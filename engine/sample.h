@@ -30,7 +30,9 @@ inline double sanitize_opacity(double o) {
 inline std::uint8_t quantize_channel(float c) {
   if (!(c > 0.0f)) return 0;
   if (c >= 1.0f) return 255;
-  return static_cast<std::uint8_t>(std::lround(c * 255.0f));
+  // lround of the float product, without the call: in double, x + 0.5 is
+  // exact and its truncation rounds half away from zero as lround does.
+  return static_cast<std::uint8_t>(static_cast<int>(double(c * 255.0f) + 0.5));
 }
 
 }  // namespace vplane::engine

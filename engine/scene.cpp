@@ -193,7 +193,8 @@ bool Scene::sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, 
 }
 
 RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
-                    double stop, Keep keep, std::vector<Sample>& out, Counters& counters) const {
+                    double stop, Keep keep, std::vector<Sample>& out, Counters& counters,
+                    std::vector<double>* terms) const {
   auto zero = [&](std::uint32_t key) {
     Sample z;
     z.class_id = no_class;
@@ -277,7 +278,9 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     if (visible) {
       out.push_back(s);
       ++counters.composited;
-      log_t += std::log1p(-s.opacity);
+      const double term = std::log1p(-s.opacity);
+      if (terms) terms->push_back(term);
+      log_t += term;
       if (log_t < stop) {
         ++counters.terminated;
         return {j + static_cast<std::uint32_t>(f), true};
@@ -296,8 +299,8 @@ RayEnd Scene::walk(const SceneState& state, int x, int y, std::uint32_t from, do
 }
 
 RayEnd Scene::walk_to(const SceneState& state, int x, int y, std::uint32_t from, double log_t, double stop_log_t,
-                      std::vector<Sample>& out, Counters& counters) const {
-  return march(state, x, y, from, UINT32_MAX, log_t, stop_log_t, Keep::visible, out, counters);
+                      std::vector<Sample>& out, Counters& counters, std::vector<double>* terms) const {
+  return march(state, x, y, from, UINT32_MAX, log_t, stop_log_t, Keep::visible, out, counters, terms);
 }
 
 void Scene::walk_range(const SceneState& state, int x, int y, std::uint32_t lo, std::uint32_t hi,

@@ -186,8 +186,10 @@ class Scene {
   // The same, stopping after the sample that brings the log transmittance
   // below `stop_log_t` instead of log(termination) (the virtual plane stops
   // where its net is full).
+  // `terms`, if given, gets log1p(-O) of each sample handed out (what the
+  // walk sums anyway), so that the virtual plane need not compute it again.
   RayEnd walk_to(const SceneState& state, int x, int y, std::uint32_t from, double log_t, double stop_log_t,
-                 std::vector<Sample>& out, Counters& counters) const;
+                 std::vector<Sample>& out, Counters& counters, std::vector<double>* terms = nullptr) const;
   // The samples of the segments with keys in [lo, hi), no termination.
   void walk_range(const SceneState& state, int x, int y, std::uint32_t lo, std::uint32_t hi,
                   std::vector<Sample>& out, Counters& counters, Keep keep = Keep::visible) const;
@@ -220,7 +222,8 @@ class Scene {
   // sample that brings log_t below `stop` (-inf: no early stop). The shared
   // body of walk, walk_to and walk_range.
   RayEnd march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
-               double stop, Keep keep, std::vector<Sample>& out, Counters& counters) const;
+               double stop, Keep keep, std::vector<Sample>& out, Counters& counters,
+               std::vector<double>* terms = nullptr) const;
   // ratio > 0: the opacity corrected for that spacing ratio; 0: as the
   // transfer function gives it.
   bool sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s, double ratio) const;

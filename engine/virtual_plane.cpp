@@ -291,7 +291,7 @@ class PlaneT final : public VirtualPlane::Impl {
         carry_(c.policy == Policy::carry ? path.cells() : 0),
         pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height)) {}
 
-  std::size_t fill(int x, int y, std::span<const Sample> in) override {
+  std::size_t fill(int x, int y, std::span<const Sample> in, std::span<const double>) override {
     Scratch& sc = scratch();  // once: a thread-local lookup
     if (in.empty()) return 0;
     // Check the whole batch before touching the pixel: a bad batch changes nothing.
@@ -1056,7 +1056,11 @@ VirtualPlane& VirtualPlane::operator=(VirtualPlane&&) noexcept = default;
 
 const PlaneConfig& VirtualPlane::config() const { return impl_->config; }
 const SearchPath& VirtualPlane::path() const { return impl_->path; }
-std::size_t VirtualPlane::fill(int x, int y, std::span<const Sample> s) { return impl_->fill(x, y, s); }
+std::size_t VirtualPlane::fill(int x, int y, std::span<const Sample> s) { return impl_->fill(x, y, s, {}); }
+std::size_t VirtualPlane::fill(int x, int y, std::span<const Sample> s, std::span<const double> t) {
+  if (t.size() != s.size()) throw std::invalid_argument("virtual plane: one log term per sample");
+  return impl_->fill(x, y, s, t);
+}
 EditStats VirtualPlane::set_opacity(int x, int y, std::uint32_t id, double o) {
   const std::pair<std::uint32_t, double> e{id, o};
   return impl_->set_opacities(x, y, std::span(&e, 1));
@@ -1094,6 +1098,8 @@ int VirtualPlane::filled(int x, int y) const { return impl_->filled(x, y); }
 double VirtualPlane::transmittance(int x, int y) const { return std::exp(impl_->log_t(x, y)); }
 double VirtualPlane::log_transmittance(int x, int y) const { return impl_->log_t(x, y); }
 EditStats VirtualPlane::insert(int x, int y, std::span<const Sample> s) { return impl_->insert(x, y, s); }
+EditStats VirtualPlane::drop_behind_full(int x, int y) { return impl_->drop_behind_full(x, y); }
+void VirtualPlane::prefetch(int x, int y) const { impl_->prefetch(x, y); }
 VirtualPlane VirtualPlane::clone() const {
   VirtualPlane v(impl_->clone());
   return v;

@@ -157,6 +157,9 @@ class VirtualPlane {
   // Append samples to a pixel, front to back (ids strictly increasing).
   // Returns the cells written. A pixel gets memory on its first sample.
   std::size_t fill(int x, int y, std::span<const Sample> samples);
+  // The same with log1p(-O) of each sample's opacity (as a ray walk sums
+  // it, Scene::walk_to), so that filling does not compute it again.
+  std::size_t fill(int x, int y, std::span<const Sample> samples, std::span<const double> log_terms);
 
   // The tools on one sample (by depth key) of one pixel.
   EditStats set_opacity(int x, int y, std::uint32_t id, double opacity);
@@ -168,6 +171,14 @@ class VirtualPlane {
   // each is a zero-opacity sample intensified to its opacity. Allocates the
   // pixel if it had no samples.
   EditStats insert(int x, int y, std::span<const Sample> samples);
+  // With PlaneConfig::stop_at_full: drops the samples behind the one that
+  // fills the net (they own no cell), e.g. before a refinement, so that no
+  // finer sample is taken where none can own a cell; EditStats::dropped_from
+  // names the first. Does nothing otherwise.
+  EditStats drop_behind_full(int x, int y);
+  // A hint: pixel (x, y) is edited next but one (its block is fetched
+  // into the cache). Anything outside the plane is ignored.
+  void prefetch(int x, int y) const;
   // The same with samples given by their index in samples(x, y), front to
   // back (no search by depth key).
   EditStats set_opacities_at(int x, int y, std::span<const std::pair<std::size_t, double>> edits);

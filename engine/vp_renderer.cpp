@@ -16,23 +16,23 @@ namespace {
 
 class VpRenderer final : public Renderer {
  public:
-  VpRenderer(const Scene& scene, const SceneState& state, const PlaneConfig& config, bool stop_at_full)
-      : Renderer(scene, state), config_(config) {
+  VpRenderer(const Scene& scene, const SceneState& state, const PlaneConfig& config, VpRays rays)
+      : Renderer(scene, state), config_(config), rays_(rays) {
     config_.width = scene.width();
     config_.height = scene.height();
     // Carry policy: no sample behind the point where round(N (1 - T)) = N
-    // can own a cell, so rays stop there (the image is the same bit for
-    // bit) and the plane drops what an edit leaves behind a full net; a
-    // later edit that reopens cells continues the ray.
-    // When the scene's own threshold stops rays first (above 1 / (2N)),
-    // that threshold rules, as for the other methods, and nothing is dropped.
-    stop_ = scene.stop_log_t();
+    // can own a cell. When the scene's own threshold stops rays first
+    // (above 1 / (2N)), it rules, as for the other methods, and nothing is
+    // dropped.
+    stop_ = continue_stop_ = scene.stop_log_t();
     config_.stop_at_full = false;
-    if (config_.policy == Policy::carry && stop_at_full) {
+    if (config_.policy == Policy::carry && rays != VpRays::keep) {
       const double full = CarryTable(config_.rate * config_.rate).full_below();
       if (full > stop_) {
         config_.stop_at_full = true;
-        stop_ = full;
+        // A ray is continued only into vacant cells.
+        continue_stop_ = full;
+        if (rays == VpRays::full) stop_ = full;
       }
     }
   }
@@ -44,9 +44,11 @@ class VpRenderer final : public Renderer {
     ends_.assign(static_cast<std::size_t>(config_.width) * config_.height, RayEnd{});
     for_pixels(0, 0, config_.width, config_.height, counters, [&](int x, int y, Counters& c) {
       thread_local std::vector<Sample> s;
+      thread_local std::vector<double> t;
       s.clear();
-      ends_[index(x, y)] = scene_.walk_to(state_, x, y, 0, 0.0, stop_, s, c);
-      if (!s.empty()) c.cells_written += plane_->fill(x, y, s);
+      t.clear();
+      ends_[index(x, y)] = scene_.walk_to(state_, x, y, 0, 0.0, stop_, s, c, &t);
+      if (!s.empty()) c.cells_written += plane_->fill(x, y, s, t);
     });
   }
 
@@ -63,6 +65,8 @@ class VpRenderer final : public Renderer {
     sel.id_hi = e.key_hi - 1;
     sel.folded = fold_classes(sel.classes);
     for_pixels(e.region.x0, e.region.y0, e.region.x1, e.region.y1, counters, [&](int x, int y, Counters& c) {
+      // Rows are walked left to right: fetch the block of a pixel ahead.
+      if (x + 4 < e.region.x1) plane_->prefetch(x + 4, y);
       if (!e.region.contains(x, y, w)) return;
       const EditStats st = plane_->scale_pixel(x, y, sel, e.factor);
       if (st.pixels == 0) return;
@@ -100,9 +104,10 @@ class VpRenderer final : public Renderer {
   }
 
   std::unique_ptr<Renderer> clone() const override {
-    auto c = std::make_unique<VpRenderer>(scene_, state_, config_, true);
+    auto c = std::make_unique<VpRenderer>(scene_, state_, config_, rays_);
     c->config_ = config_;
     c->stop_ = stop_;
+    c->continue_stop_ = continue_stop_;
     if (plane_) c->plane_.emplace(plane_->clone());
     c->ends_ = ends_;
     return c;
@@ -124,6 +129,9 @@ class VpRenderer final : public Renderer {
     thread_local std::vector<KeySpan> runs;
     thread_local std::vector<Sample> fine, added;
     thread_local std::vector<Replacement> reps;
+    // No finer sample where none can own a cell: what lies behind a full
+    // net goes first (and comes back, refined, if cells reopen).
+    note_dropped(plane_->drop_behind_full(x, y), ends_[index(x, y)]);
     refined_segments(scene_, before, r, x, y, ends_[index(x, y)].next, runs);
     if (runs.empty()) return;
     fine.clear();
@@ -150,15 +158,17 @@ class VpRenderer final : public Renderer {
                        fine.begin() + static_cast<std::ptrdiff_t>(f));
         s = end;
       }
-    apply_refinement(*plane_, x, y, reps, added, ends_[index(x, y)], stop_, c, walker(x, y, c));
+    apply_refinement(*plane_, x, y, reps, added, ends_[index(x, y)], continue_stop_, c, walker(x, y, c));
   }
 
   void continue_ray(int x, int y, Counters& c) {
-    continue_reopened(*plane_, ends_[index(x, y)], x, y, stop_, c, walker(x, y, c));
+    continue_reopened(*plane_, ends_[index(x, y)], x, y, continue_stop_, c, walker(x, y, c));
   }
 
   PlaneConfig config_;
-  double stop_;  // log transmittance where rays stop: the net full, or the scene's threshold
+  VpRays rays_;
+  double stop_;           // where a walk stops
+  double continue_stop_;  // a ray whose plane's log transmittance is below this is not continued
   std::optional<VirtualPlane> plane_;
   std::vector<RayEnd> ends_;
 };
@@ -166,8 +176,8 @@ class VpRenderer final : public Renderer {
 }  // namespace
 
 std::unique_ptr<Renderer> make_vp_renderer(const Scene& scene, const SceneState& state, const PlaneConfig& config,
-                                           bool stop_at_full) {
-  return std::make_unique<VpRenderer>(scene, state, config, stop_at_full);
+                                           VpRays rays) {
+  return std::make_unique<VpRenderer>(scene, state, config, rays);
 }
 
 }  // namespace vplane::engine

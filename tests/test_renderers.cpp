@@ -119,16 +119,18 @@ void check_sequence(const World& w, const engine::RendererOptions& ro, std::uint
   auto vp = engine::make_renderer(engine::Method::vp, sc, w.base, ro);
   // The same plane with rays walked to the scene's threshold and every
   // sample kept behind a full net: the images must not differ by a bit.
-  engine::RendererOptions keep_all = ro;
-  keep_all.vp_stop_at_full = false;
+  engine::RendererOptions keep_all = ro, full = ro;
+  keep_all.vp_rays = engine::VpRays::keep;
+  full.vp_rays = engine::VpRays::full;
   auto vp_all = engine::make_renderer(engine::Method::vp, sc, w.base, keep_all);
+  auto vp_full = engine::make_renderer(engine::Method::vp, sc, w.base, full);
   auto sb = engine::make_renderer(engine::Method::sb, sc, w.base);
   auto sa = engine::make_renderer(engine::Method::sb_array, sc, w.base);
   engine::RendererOptions visible;
   visible.sb_samples = engine::Keep::visible;
   auto sbv = engine::make_renderer(engine::Method::sb, sc, w.base, visible);
   auto sav = engine::make_renderer(engine::Method::sb_array, sc, w.base, visible);
-  const std::vector<engine::Renderer*> all{exact.get(), vp.get(), vp_all.get(), sb.get(), sa.get(), sbv.get(), sav.get()};
+  const std::vector<engine::Renderer*> all{exact.get(), vp.get(), vp_all.get(), vp_full.get(), sb.get(), sa.get(), sbv.get(), sav.get()};
   engine::Counters c;
   for (auto* r : all) r->render(c);
   const int n = ro.plane.rate * ro.plane.rate;
@@ -162,7 +164,9 @@ void check_sequence(const World& w, const engine::RendererOptions& ro, std::uint
     }
     ASSERT_EQ(vp->validate(), "") << "step " << k;
     ASSERT_EQ(vp_all->validate(), "") << "step " << k;
-    ASSERT_EQ(vp->image(), vp_all->image()) << "stopping rays at a full net changed the image at step " << k;
+    ASSERT_EQ(vp_full->validate(), "") << "step " << k;
+    ASSERT_EQ(vp->image(), vp_all->image()) << "dropping samples behind a full net changed the image at step " << k;
+    ASSERT_EQ(vp_full->image(), vp_all->image()) << "stopping rays at a full net changed the image at step " << k;
     const auto e = exact->image(), v = vp->image(), b = sb->image(), a = sa->image();
     // The sample buffers' 8-bit colours: within 0.5/255 of exact times the
     // pixel's alpha, plus round-off (sb_excess, tests/worlds.h).
@@ -277,7 +281,7 @@ TEST(Renderers, RefiningEverythingReproducesADirectFineRender) {
 TEST(Renderers, EditsSampleTheVolumeOnlyWhereTheMethodNeedsIt) {
   auto v = shells(5);
   engine::SceneOptions o;
-  o.termination = 0.0;  // no ray stops early: nothing to continue (but vp's stop at a full net)
+  o.termination = 0.0;  // no ray stops early: nothing to continue
   const World w = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o);
   const int W = w.scene->width(), H = w.scene->height();
   for (auto m : {engine::Method::vp, engine::Method::sb, engine::Method::sb_array}) {
@@ -291,14 +295,9 @@ TEST(Renderers, EditsSampleTheVolumeOnlyWhereTheMethodNeedsIt) {
     e.factor = 0.0;
     engine::Counters c1;
     r->edit(e, c1);
-    // vp's rays stopped where the net was full: removing the skin reopens
-    // cells and continues them, and only them.
-    if (m == engine::Method::vp) {
-      EXPECT_GT(c1.continued, 0u);
-      EXPECT_LE(c1.samples + c1.skipped, c1.continued * static_cast<std::uint64_t>(v->dims().z));
-    } else {
-      EXPECT_EQ(c1.samples, 0u) << engine::method_name(m);
-    }
+    // Only continued rays sample (vp with VpRays::full stops its rays where
+    // the net is full, and continues those the reduction reopens).
+    EXPECT_LE(c1.samples + c1.skipped, c1.continued * static_cast<std::uint64_t>(v->dims().z)) << engine::method_name(m);
     EXPECT_GT(c1.pixels, 0u);
     e.factor = 2.5;
     e.classes.reset();

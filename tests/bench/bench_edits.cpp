@@ -9,9 +9,11 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdlib>
 #include <map>
 #include <memory>
 #include <tuple>
+#include <vector>
 
 #include "datasets/phantom.h"
 #include "datasets/transfer_function.h"
@@ -74,6 +76,8 @@ const engine::Renderer& before(engine::Method m, int k, Step step) {
     const World& w = world();
     engine::RendererOptions o;
     o.plane.rate = k;
+    if (const char* e = std::getenv("VPLANE_BENCH_RAYS"))
+      o.vp_rays = std::string(e) == "full" ? engine::VpRays::full : std::string(e) == "keep" ? engine::VpRays::keep : engine::VpRays::threshold;
     r = engine::make_renderer(m, *w.scene, w.base, o);
     engine::Counters c;
     r->render(c);
@@ -91,9 +95,15 @@ void BM_Edit(benchmark::State& st) {
   const engine::Renderer& b = before(m, k, step);
   std::uint64_t pixels = 0;
   double seconds = 0.0;
+  // Cold caches, as a protocol that interleaves methods sees them: a
+  // buffer larger than the last-level cache is written between clone and edit.
+  static std::vector<char> flush(std::size_t(64) << 20);
+  const bool cold = std::getenv("VPLANE_BENCH_COLD") != nullptr;
   for (auto _ : st) {
     auto r = b.clone();
     engine::Counters c;
+    if (cold)
+      for (std::size_t i = 0; i < flush.size(); i += 64) flush[i] = static_cast<char>(flush[i] + 1);
     const auto t0 = std::chrono::steady_clock::now();
     if (step == refinement)
       r->refine(w.refine, c);
