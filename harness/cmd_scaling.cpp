@@ -222,7 +222,7 @@ int cmd_scaling(Args& args) {
     Protocol p = table1_protocol(s, big ? 1 : runs, engine::PlaneConfig{}, engine::Keep::all);
     p.path = "scaling (scale " + std::to_string(s) + ")";
     const double pixels = 128.0 * s * 197.0 * s, dz = 64.0 * s;
-    const double sb_est = pixels * dz * 48.0 * 2.0;  // malloc'd 32-byte nodes take 48 on the heap
+    const double sb_est = pixels * dz * 32.0 * 2.0;  // malloc'd 24-byte nodes take 32 on the heap
     const double sa_est = pixels * dz * double(sizeof(engine::NodeArray::Node)) * 2.0;
     std::vector<engine::Method> keep;
     for (engine::Method m : p.methods) {

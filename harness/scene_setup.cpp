@@ -72,8 +72,15 @@ void check_memory(const engine::Scene& scene, engine::Method method, const engin
   switch (method) {
     case engine::Method::exact: break;
     case engine::Method::vp: {
-      const double cell = plane.layout == engine::Layout::faithful ? sizeof(engine::VirtualCell) : 2.0;
-      need += pixels * (double(plane.rate) * plane.rate * cell + 8.0);
+      if (plane.layout == engine::Layout::compact && plane.path == engine::PathKind::bayer) {
+        // No cells: a 32-byte record (its prefix sum and log term included)
+        // per visible sample, at most one per step of the longest ray, and
+        // the pixel table.
+        need += pixels * (16.0 + 32.0 * depth);
+      } else {
+        const double cell = plane.layout == engine::Layout::faithful ? sizeof(engine::VirtualCell) : 2.0;
+        need += pixels * (double(plane.rate) * plane.rate * cell + 8.0);
+      }
       break;
     }
     case engine::Method::sb:
@@ -81,7 +88,8 @@ void check_memory(const engine::Scene& scene, engine::Method method, const engin
       // Every sample: a node per step along the longest ray (an upper bound:
       // rays stop early or miss). Visible only: unknown before the render,
       // so the per-pixel part and one node a pixel.
-      need += pixels * (8.0 + 8.0 + 48.0 * (sb_samples == engine::Keep::all ? depth : 1.0));
+      // 24-byte list nodes take 32 on glibc's heap; array nodes are 12.
+      need += pixels * (8.0 + 8.0 + 32.0 * (sb_samples == engine::Keep::all ? depth : 1.0));
       break;
     case engine::Method::splat_exact: need += pixels * (double(zoom) * zoom - 1.0) * 16.0; break;
     case engine::Method::splat_vp: {

@@ -4,7 +4,10 @@
 // layouts give identical images.
 #include <gtest/gtest.h>
 
+#include <atomic>
 #include <cmath>
+#include <cstdlib>
+#include <new>
 #include <limits>
 #include <random>
 #include <tuple>
@@ -16,6 +19,19 @@
 #include "engine/virtual_plane.h"
 
 using namespace vplane::engine;
+
+// Every heap allocation of this test program is counted, so that a test can
+// show that an edit makes none.
+namespace {
+std::atomic<std::size_t> heap_allocations{0};
+}
+void* operator new(std::size_t n) {
+  heap_allocations.fetch_add(1, std::memory_order_relaxed);
+  if (void* p = std::malloc(n ? n : 1)) return p;
+  throw std::bad_alloc();
+}
+void operator delete(void* p) noexcept { std::free(p); }
+void operator delete(void* p, std::size_t) noexcept { std::free(p); }
 
 namespace {
 
@@ -495,7 +511,15 @@ TEST(CarryTable, CountsExactlyAsCarryFilled) {
       ASSERT_EQ(t.count(l), vplane::engine::carry_filled(l, n)) << "n " << n << " log_t " << l;
       const int below = std::max(0, vplane::engine::carry_filled(l, n) - static_cast<int>(rng() % 3));
       ASSERT_EQ(t.count_from(l, below), vplane::engine::carry_filled(l, n));
+      // From any guess, right or wrong by any amount, on either side.
+      const int guess = static_cast<int>(rng() % static_cast<std::uint64_t>(n + 1));
+      ASSERT_EQ(t.count_near(l, guess, below), vplane::engine::carry_filled(l, n)) << "n " << n << " guess " << guess;
+      ASSERT_EQ(t.count_near(l, below, below), vplane::engine::carry_filled(l, n));
+      ASSERT_EQ(t.count_near(l, vplane::engine::carry_filled(l, n), below), vplane::engine::carry_filled(l, n));
+      ASSERT_EQ(l < t.full_below(), vplane::engine::carry_filled(l, n) == n) << "n " << n << " log_t " << l;
     }
+    EXPECT_EQ(vplane::engine::carry_filled(t.full_below(), n), n - 1);
+    EXPECT_EQ(vplane::engine::carry_filled(std::nextafter(t.full_below(), -INFINITY), n), n);
     // At every threshold and one ulp either side.
     for (int k = 1; k <= n; k += std::max(1, n / 64)) {
       const double target = -std::log1p(-(k - 0.5) / n);
@@ -518,4 +542,111 @@ TEST(VirtualPlane, SelectionMaskMustCoverThePlane) {
   Selection good;
   good.mask = &right;
   EXPECT_EQ(vp.scale_opacity(good, 0.5).pixels, 1u);
+}
+
+// The default plane (compact layout, Bayer path, carry policy) edits without
+// the heap: reductions and intensifications rewrite counts in the pixel's
+// block, and a refinement takes a larger block from the plane's arena.
+TEST(VirtualPlane, EditsAndRefinementsMakeNoHeapAllocation) {
+  for (bool stop : {false, true}) {
+    PlaneConfig cfg{16, 16, 8, Layout::compact, Policy::carry, PathKind::bayer};
+    cfg.stop_at_full = stop;
+    VirtualPlane vp(cfg);
+    std::mt19937_64 rng(11);
+    for (int p = 0; p < 256; ++p) vp.fill(p % 16, p / 16, random_ray(rng, 40, 16));
+    Selection sel;
+    sel.classes.set(1).set(2);
+    sel.folded = fold_classes(sel.classes);
+    // Warm-up: the first call of a thread may set up its scratch.
+    vp.scale_pixel(0, 0, sel, 0.5);
+    std::vector<Replacement> reps(1);
+    std::vector<Sample> fine;
+    std::size_t edited = 0, refined = 0;
+    const std::size_t before = heap_allocations.load();
+    for (int p = 1; p < 256; ++p) {
+      edited += vp.scale_pixel(p % 16, p / 16, sel, p % 2 ? 0.3 : 2.5).pixels;
+      const auto recs = vp.samples(p % 16, p / 16);
+      if (recs.size() < 2) continue;
+      // Refine the first sample into two at its own depth key and the next.
+      const SampleRecord& r = recs[0];
+      if (recs[1].id <= r.id + 1) continue;
+      fine.assign({Sample{glm::vec3(0.5f), 0.2, 1, r.id}, Sample{glm::vec3(0.7f), 0.3, 2, r.id + 1}});
+      if (fine.capacity() < 2) continue;
+      reps[0] = Replacement{r.id, fine};
+      refined += vp.refine(p % 16, p / 16, reps).pixels;
+    }
+    const std::size_t made = heap_allocations.load() - before;
+    EXPECT_GT(edited, 100u);
+    EXPECT_GT(refined, 100u);
+    // Refinements grow blocks inside arena chunks: a chunk now and then
+    // (64 KiB, doubling), never one a pixel; edits none at all.
+    EXPECT_LE(made, 4u) << "stop_at_full " << stop;
+    ASSERT_EQ(vp.validate(), "");
+  }
+}
+
+// Refinement under the carry policy is the paper's newstp with the rounding
+// carried: A's cells go to the B's, B_i the share f_i of what A still has,
+// so that after B_i the filled count is round(N (1 - T)) of the merged ray.
+TEST(VirtualPlane, RefinementCountsAreNewstpWithTheRoundingCarried) {
+  std::mt19937_64 rng(12);
+  for (Layout lay : {Layout::compact, Layout::faithful})
+    for (int trial = 0; trial < 200; ++trial) {
+      VirtualPlane vp(PlaneConfig{1, 1, 8, lay, Policy::carry, PathKind::bayer});
+      std::vector<Sample> ray = random_ray(rng, 6, 16);
+      vp.fill(0, 0, ray);
+      const std::size_t a = rng() % ray.size();
+      std::vector<Sample> fine;
+      const int m = 1 + static_cast<int>(rng() % 5);
+      for (int i = 0; i < m; ++i) fine.push_back(random_sample(rng, ray[a].id + static_cast<std::uint32_t>(i)));
+      const Replacement rep{ray[a].id, fine};
+      const int n = 64;
+      const int have = vp.samples(0, 0)[a].count;
+      vp.refine(0, 0, std::span(&rep, 1));
+      ASSERT_EQ(vp.validate(), "");
+      // The merged sequence, and its carry counts computed here.
+      std::vector<double> o;
+      for (std::size_t j = 0; j < ray.size(); ++j) {
+        if (j == a)
+          for (const Sample& f : fine) o.push_back(static_cast<float>(sanitize_opacity(f.opacity)));
+        else
+          o.push_back(static_cast<float>(sanitize_opacity(ray[j].opacity)));
+      }
+      const auto recs = vp.samples(0, 0);
+      ASSERT_EQ(recs.size(), o.size());
+      double l = 0.0;
+      int prev = 0, given = 0;
+      for (std::size_t j = 0; j < o.size(); ++j) {
+        l += std::log1p(-o[j]);
+        const int c = carry_filled(l, n);
+        ASSERT_EQ(recs[j].count, c - prev) << "sample " << j;
+        if (j >= a && j < a + fine.size()) given += c - prev;
+        prev = c;
+      }
+      // The B's hold A's cells brought to their composite opacity: within
+      // one cell of what A held, scaled by the paper's intensify/reduce.
+      std::vector<double> ob(o.begin() + static_cast<std::ptrdiff_t>(a), o.begin() + static_cast<std::ptrdiff_t>(a + fine.size()));
+      const double front = a > 0 ? std::exp([&] { double s = 0; for (std::size_t j = 0; j < a; ++j) s += std::log1p(-o[j]); return s; }()) : 1.0;
+      EXPECT_NEAR(given, n * front * composite_opacity(ob), 1.0) << "trial " << trial;
+      (void)have;
+    }
+}
+
+TEST(VirtualPlane, ReductionsAndIntensificationsMakeNoHeapAllocation) {
+  PlaneConfig cfg{16, 16, 8, Layout::compact, Policy::carry, PathKind::bayer};
+  cfg.stop_at_full = true;
+  VirtualPlane vp(cfg);
+  std::mt19937_64 rng(13);
+  for (int p = 0; p < 256; ++p) vp.fill(p % 16, p / 16, random_ray(rng, 40, 16));
+  Selection sel;
+  sel.classes.set(0).set(3);
+  sel.folded = fold_classes(sel.classes);
+  sel.id_lo = 100;
+  const std::size_t before = heap_allocations.load();
+  std::size_t edited = 0;
+  for (int round = 0; round < 6; ++round)
+    for (int p = 0; p < 256; ++p) edited += vp.scale_pixel(p % 16, p / 16, sel, round % 2 ? 0.2 : 3.0).pixels;
+  EXPECT_EQ(heap_allocations.load() - before, 0u);
+  EXPECT_GT(edited, 500u);
+  ASSERT_EQ(vp.validate(), "");
 }
