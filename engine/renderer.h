@@ -160,11 +160,19 @@ std::unique_ptr<Renderer> make_renderer(Method method, const Scene& scene, const
 
 // ---- shared by the renderers ----------------------------------------------
 
+// Below this many pixels an edit runs on the calling thread: starting the
+// thread pool costs 50 to 90 us, more than a small edit (a few tens of ns a
+// pixel). A refinement samples the volume, microseconds a pixel: it goes
+// parallel from 64 pixels on.
+inline constexpr std::int64_t serial_pixels = 1024;
+inline constexpr std::int64_t serial_sampling_pixels = 64;
+
 // Calls f(x, y, counters) for every pixel of [x0, x1) x [y0, y1), in
-// parallel over tiles; the counters are summed into `total`. f must touch
-// only memory of its own pixel.
+// parallel over tiles (on the calling thread below `serial_below` pixels);
+// the counters are summed into `total`. f must touch only memory of its own
+// pixel.
 template <class F>
-void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f);
+void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f, std::int64_t serial_below = serial_pixels);
 // The same for a list of pixel indices (y * width + x).
 template <class F>
 void for_pixel_list(std::span<const std::uint32_t> pixels, int width, Counters& total, F&& f);

@@ -8,15 +8,10 @@
 
 namespace vplane::engine {
 
-// Below this many pixels a pass runs on the calling thread: starting the
-// thread pool costs 50 to 90 us, more than a small edit
-// (results/table1.md, "serial edits").
-inline constexpr std::int64_t serial_pixels = 1024;
-
 template <class F>
-void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f) {
+void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f, std::int64_t serial_below) {
   if (x0 >= x1 || y0 >= y1) return;
-  if (std::int64_t(x1 - x0) * (y1 - y0) <= serial_pixels) {
+  if (std::int64_t(x1 - x0) * (y1 - y0) <= serial_below) {
     Counters c;
     for (int y = y0; y < y1; ++y)
       for (int x = x0; x < x1; ++x) f(x, y, c);
@@ -37,7 +32,7 @@ void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f) {
 template <class F>
 void for_pixel_list(std::span<const std::uint32_t> pixels, int width, Counters& total, F&& f) {
   if (pixels.empty()) return;
-  if (pixels.size() <= static_cast<std::size_t>(serial_pixels)) {
+  if (pixels.size() <= static_cast<std::size_t>(serial_sampling_pixels)) {
     Counters c;
     for (std::uint32_t p : pixels)
       f(static_cast<int>(p % static_cast<std::uint32_t>(width)), static_cast<int>(p / static_cast<std::uint32_t>(width)), c);
@@ -58,8 +53,9 @@ template <class F>
 void Renderer::refine_region(const Refinement& r, Counters& counters, F&& f) {
   const SceneState before = state_;
   state_.refinements.push_back(r);
-  for_pixels(r.region.x0, r.region.y0, r.region.x1, r.region.y1, counters,
-             [&](int x, int y, Counters& c) { f(x, y, before, r, c); });
+  for_pixels(
+      r.region.x0, r.region.y0, r.region.x1, r.region.y1, counters,
+      [&](int x, int y, Counters& c) { f(x, y, before, r, c); }, serial_sampling_pixels);
 }
 
 template <class F>

@@ -9,6 +9,8 @@ usage: harness/plots.py table1 [DIR]     DIR/table1.csv + DIR/table1/*.png -> DI
                                           (DIR defaults to results/progressive)
        harness/plots.py projection [DIR] DIR/frames.csv, DIR/table1.csv and images -> DIR/projection.png
                                           (DIR defaults to results/projection)
+       harness/plots.py edits [DIR]      DIR/bench_edits.json (tests/bench/bench_edits) ->
+                                          DIR/bench_edits.md and DIR/bench_edits.png
 
 DIR defaults to results/ beside this script. Files are written to a
 temporary name first and renamed, so a failed plot leaves nothing behind.
@@ -287,9 +289,55 @@ def projection(d):
     save(fig, os.path.join(d, "projection.png"))
 
 
+def edits(d):
+    import json
+    with open(os.path.join(d, "bench_edits.json")) as f:
+        data = json.load(f)
+    steps = {"0": "reduction", "1": "intensification", "2": "refinement"}
+    names = {"1": "vp", "2": "sb", "3": "sb-array"}
+    rows = {}
+    for b in data["benchmarks"]:
+        if b.get("aggregate_name") != "median":
+            continue
+        _, m, k, step = b["run_name"].split("/")[:4]
+        rows[(steps[step], int(k), names[m])] = (b["real_time"], b["ns/pixel"], b["pixels"])
+    ctx = data["context"]
+    md = ["# Microbenchmarks of the Table I edits", "",
+          "`tests/bench/bench_edits` on the scale-1 sloth with the Table I regions: each step edits a fresh clone "
+          "of the state before it (clone untimed), 15 iterations x 5 repetitions, medians. Touched pixels: pixels "
+          "the edit changed or recomposited (vp counts only pixels whose counts changed). "
+          f"Caches {'cold (64 MiB written between clone and edit)' if os.environ.get('VPLANE_BENCH_COLD') else 'as the clone leaves them'}. "
+          f"Machine: {ctx.get('num_cpus')} CPUs at {ctx.get('mhz_per_cpu')} MHz, {ctx.get('date')}.", "",
+          "| step | K | vp us | sb us | sb-array us | vp ns/pixel | sb ns/pixel | sb-array ns/pixel | (sb-vp)/vp | (sb-array-vp)/vp |",
+          "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|"]
+    for step in steps.values():
+        for k in sorted({k for (s_, k, _) in rows if s_ == step}):
+            v, b, a = (rows.get((step, k, m)) for m in ("vp", "sb", "sb-array"))
+            if not (v and b and a):
+                continue
+            md.append(f"| {step} | {k} | {v[0]:.4g} | {b[0]:.4g} | {a[0]:.4g} | {v[1]:.4g} | {b[1]:.4g} | {a[1]:.4g} | "
+                      f"{100 * (b[0] - v[0]) / v[0]:.1f} % | {100 * (a[0] - v[0]) / v[0]:.1f} % |")
+    tmp = os.path.join(d, "bench_edits.md.tmp")
+    with open(tmp, "w") as f:
+        f.write("\n".join(md) + "\n")
+    os.replace(tmp, os.path.join(d, "bench_edits.md"))
+    fig, axes = plt.subplots(1, 3, figsize=(12, 3.6))
+    for ax, step in zip(axes, steps.values()):
+        for m in names.values():
+            ks = sorted(k for (s_, k, mm) in rows if s_ == step and mm == m)
+            ax.plot(ks, [rows[(step, k, m)][1] for k in ks], marker="o", label=m)
+        ax.set_xscale("log", base=2)
+        ax.set_xlabel("K")
+        ax.set_ylabel("ns per touched pixel")
+        ax.set_title(step)
+        ax.grid(alpha=0.3)
+    axes[0].legend()
+    save(fig, os.path.join(d, "bench_edits.png"))
+
+
 def main(argv):
     commands = {"table1": table1, "memory": memory, "error-time": error_time, "scaling": scaling,
-                "progressive": progressive, "projection": projection}
+                "progressive": progressive, "projection": projection, "edits": edits}
     if len(argv) < 2 or argv[1] not in commands:
         print(__doc__, file=sys.stderr)
         return 2

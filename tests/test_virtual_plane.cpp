@@ -21,10 +21,23 @@
 using namespace vplane::engine;
 
 // Every heap allocation of this test program is counted, so that a test can
-// show that an edit makes none.
+// show that an edit makes none. AddressSanitizer keeps its own operator new
+// (and checks that new and delete pair up), so there the count is off and
+// the tests that read it are skipped.
+#if defined(__SANITIZE_ADDRESS__)
+#define VPLANE_COUNTS_ALLOCATIONS 0
+#elif defined(__has_feature)
+#if __has_feature(address_sanitizer)
+#define VPLANE_COUNTS_ALLOCATIONS 0
+#endif
+#endif
+#ifndef VPLANE_COUNTS_ALLOCATIONS
+#define VPLANE_COUNTS_ALLOCATIONS 1
+#endif
 namespace {
 std::atomic<std::size_t> heap_allocations{0};
 }
+#if VPLANE_COUNTS_ALLOCATIONS
 void* operator new(std::size_t n) {
   heap_allocations.fetch_add(1, std::memory_order_relaxed);
   if (void* p = std::malloc(n ? n : 1)) return p;
@@ -32,6 +45,7 @@ void* operator new(std::size_t n) {
 }
 void operator delete(void* p) noexcept { std::free(p); }
 void operator delete(void* p, std::size_t) noexcept { std::free(p); }
+#endif
 
 namespace {
 
@@ -548,6 +562,7 @@ TEST(VirtualPlane, SelectionMaskMustCoverThePlane) {
 // the heap: reductions and intensifications rewrite counts in the pixel's
 // block, and a refinement takes a larger block from the plane's arena.
 TEST(VirtualPlane, EditsAndRefinementsMakeNoHeapAllocation) {
+  if (!VPLANE_COUNTS_ALLOCATIONS) GTEST_SKIP() << "allocations are not counted under AddressSanitizer";
   for (bool stop : {false, true}) {
     PlaneConfig cfg{16, 16, 8, Layout::compact, Policy::carry, PathKind::bayer};
     cfg.stop_at_full = stop;
@@ -633,6 +648,7 @@ TEST(VirtualPlane, RefinementCountsAreNewstpWithTheRoundingCarried) {
 }
 
 TEST(VirtualPlane, ReductionsAndIntensificationsMakeNoHeapAllocation) {
+  if (!VPLANE_COUNTS_ALLOCATIONS) GTEST_SKIP() << "allocations are not counted under AddressSanitizer";
   PlaneConfig cfg{16, 16, 8, Layout::compact, Policy::carry, PathKind::bayer};
   cfg.stop_at_full = true;
   VirtualPlane vp(cfg);

@@ -5,6 +5,11 @@
 // clone is not timed), so every run measures the same edit. Reported: ns
 // per touched pixel (pixels the edit changed or recomposited) and the
 // touched pixels themselves; `vplane table1` gives the seconds of a step.
+// VPLANE_BENCH_COLD=1 writes 64 MiB between clone and edit (caches as an
+// interleaved protocol leaves them); VPLANE_BENCH_RAYS=full|threshold|keep
+// picks vp's RendererOptions::vp_rays. results/bench_edits.md:
+//   build/tests/bench_edits --benchmark_out=results/bench_edits.json --benchmark_out_format=json
+//   harness/plots.py edits
 #include <benchmark/benchmark.h>
 
 #include <chrono>
