@@ -569,21 +569,26 @@ class RunPlane final : public VirtualPlane::Impl {
       src->size = static_cast<std::uint32_t>(new_size);
       return;
     }
-    if (new_size <= src->cap && high == 0) {
-      // Every prefix shrinks or stays: in place, front to back.
-      std::size_t s = ops.front().at, d = ops.front().at;
+    // Front to back from `src` into `to` at record `first` on: in place when
+    // every prefix shrinks or stays (each record moves forward), or into a
+    // new block.
+    const auto forward = [&](Block* to, std::size_t first) {
+      std::size_t d = first, s = first;
       for (const Splice& op : ops) {
-        move(src, d, src, s, op.at - s);
+        move(to, d, src, s, op.at - s);
         d += op.at - s;
         s = op.at + (op.remove ? 1 : 0);
-        put(src->recs() + d, op);
+        put(to->recs() + d, op);
         d += op.samples.size();
       }
-      move(src, d, src, s, size - s);
-      src->size = static_cast<std::uint32_t>(new_size);
+      move(to, d, src, s, size - s);
+      to->size = static_cast<std::uint32_t>(new_size);
+    };
+    if (new_size <= src->cap && high == 0) {
+      forward(src, ops.front().at);
       return;
     }
-    // A new block (or a mixed splice): copy front to back from the old one.
+    // A new block (or a mixed splice).
     Block* nb = make(std::max(new_size, std::size_t(src->cap)));
     nb->classes = src->classes;
     nb->filled = src->filled;
@@ -591,16 +596,7 @@ class RunPlane final : public VirtualPlane::Impl {
     move(nb, 0, src, 0, first);
     std::memcpy(nb->logs(), src->logs(), first * sizeof(double));
     bp = nb;
-    std::size_t d = first, s = first;
-    for (const Splice& op : ops) {
-      move(nb, d, src, s, op.at - s);
-      d += op.at - s;
-      s = op.at + (op.remove ? 1 : 0);
-      put(nb->recs() + d, op);
-      d += op.samples.size();
-    }
-    move(nb, d, src, s, size - s);
-    nb->size = static_cast<std::uint32_t>(new_size);
+    forward(nb, first);
   }
 
   // ---- carry policy ---------------------------------------------------------
