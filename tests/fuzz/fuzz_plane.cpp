@@ -1,6 +1,7 @@
 // Fuzz target: random operation sequences on the virtual plane (fill,
 // reduce, intensify, set_opacity, set_opacities, refine, insert,
-// scale_opacity) with opacities that include 0, 1, denormals, NaN, Inf and
+// scale_opacity, scale_pixel, drop_behind_full; with and without
+// stop_at_full) with opacities that include 0, 1, denormals, NaN, Inf and
 // negatives, on every layout, policy and path. After every step the plane's
 // invariants hold (validate()), every pixel is finite and in [0, 1], and
 // under the carry policy every pixel is within its rounding bound of the
@@ -87,7 +88,9 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   cfg.rate = rates[in.u8() % 6];
   cfg.layout = in.u8() % 2 ? Layout::faithful : Layout::compact;
   cfg.policy = in.u8() % 2 ? Policy::paper : Policy::carry;
-  cfg.path = in.u8() % 2 ? PathKind::scan : PathKind::bayer;
+  const std::uint8_t path_byte = in.u8();
+  cfg.path = path_byte % 2 ? PathKind::scan : PathKind::bayer;
+  cfg.stop_at_full = (path_byte >> 1) % 2;  // drops what lies behind a full net
   VirtualPlane plane(cfg);
   std::vector<std::uint32_t> next(static_cast<std::size_t>(cfg.width * cfg.height), 0);
   for (int step = 0; step < 64 && in.more(); ++step) {
@@ -96,7 +99,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     const auto recs = plane.samples(x, y);
     const std::uint32_t some = recs.empty() ? in.u32() : recs[in.u8() % recs.size()].id;
     try {
-      switch (in.u8() % 9) {
+      switch (in.u8() % 11) {
         case 0: {  // fill: several samples behind the last one
           std::vector<Sample> s;
           const int k = 1 + in.u8() % 6;
@@ -149,6 +152,16 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
           plane.reduce(x, y, 0x80000000u + in.u8(), 0.0);
           break;
         }
+        case 9: {  // selective edit of one pixel, the selection tested in the plane's pass
+          Selection sel;
+          if (in.u8() % 2) sel.classes.set(in.u8() % 4);
+          if (in.u8() % 2) sel.folded = fold_classes(sel.classes);
+          sel.id_lo = in.u8();
+          sel.id_hi = sel.id_lo + in.u8();
+          plane.scale_pixel(x, y, sel, in.factor());
+          break;
+        }
+        case 10: plane.drop_behind_full(x, y); break;
       }
     } catch (const std::invalid_argument&) {
       // Refused: the plane must be as it was (checked below like any step).
