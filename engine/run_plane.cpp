@@ -642,7 +642,20 @@ class RunPlane final : public VirtualPlane::Impl {
     int prev = p0;
     std::size_t same = 0, edited = 0;
     int tail_same = 0;  // positions behind an unchanged exit
+    // With stop_at_full (vp) an edit also drops the samples it leaves at
+    // zero opacity: they own no cell and never will (0 times any factor is
+    // 0; a refinement samples their segments afresh). Records behind are
+    // written back from read index j to write index w.
+    constexpr bool can_drop = !Spliced;
+    const bool drop_zero = can_drop && truncate_;
+    std::size_t w = a;
+    const auto keep = [&](std::size_t from, std::size_t to) {
+      if (from == to) return;
+      r[to] = r[from];
+      tm[to] = tm[from];
+    };
     std::size_t j = a;
+    bool tail_moves = false;  // an exit that leaves records behind j in place
     for (; j < b.size; ++j) {
       SampleRecord& q = r[j];
       if constexpr (Spliced) {
@@ -656,46 +669,59 @@ class RunPlane final : public VirtualPlane::Impl {
         // A transparent sample (a reduction to 0): the prefix and so the
         // count in front are unchanged, its run is empty. (Behind the last
         // edit it falls to the unchanged-prefix exit below instead.)
+        if (drop_zero) continue;
         lg[j] = l;
         q.count = 0;
         q.slot = static_cast<std::uint16_t>(prev);
+        keep(j, w++);
         continue;
       }
       l += t;
       const int old_end = q.slot, old_begin = q.slot - q.count;  // fresh: no old run
       const bool unchanged = !spliced && j > last && l == lg[j];
-      lg[j] = l;
       // Guess: the sample keeps its count behind the new boundary in front.
       const int c = carry_.count_near(l, q.slot == fresh ? prev : prev + q.count, prev);
       if (q.slot != fresh) same += static_cast<std::size_t>(std::max(0, std::min(old_end, c) - std::max(old_begin, prev)));
       q.count = static_cast<std::uint16_t>(c - prev);
       q.slot = static_cast<std::uint16_t>(c);
       prev = c;
+      keep(j, w);
+      lg[w++] = l;
       if (unchanged && c == old_end) {  // the same prefix: nothing behind changes
         tail_same = old_filled - c;
         prev = old_filled;
         ++j;
+        tail_moves = true;
         break;
       }
       if (c == n_) {
-        if (truncate_) {
-          ++j;
-          if (j < b.size) {
-            st.dropped_from = r[j].id;
-            b.size = static_cast<std::uint32_t>(j);
-          }
+        if (truncate_) {  // what lies behind is dropped
+          if (j + 1 < b.size) st.dropped_from = r[j + 1].id;
           break;
         }
         if (old_end == n_ && j >= last && !spliced) {
           // Full before and after: behind, only prefix sums (and no edits) are left.
           for (++j; j < b.size; ++j) {
             l += tm[j];
-            lg[j] = l;
+            keep(j, w);
+            lg[w++] = l;
           }
           break;
         }
       }
     }
+    if (tail_moves) {
+      // Records behind an unchanged exit keep their prefix sums; they move
+      // down over the dropped ones.
+      const std::size_t n = b.size - j;
+      if (w != j) {
+        std::memmove(r + w, r + j, n * sizeof(SampleRecord));
+        std::memmove(tm + w, tm + j, n * sizeof(double));
+        std::memmove(lg + w, lg + j, n * sizeof(double));
+      }
+      w += n;
+    }
+    b.size = static_cast<std::uint32_t>(w);
     if (!spliced && edited == 0) return;
     if (!spliced) {
       ++st.pixels;
@@ -721,17 +747,21 @@ class RunPlane final : public VirtualPlane::Impl {
     const SampleRecord* r = b.recs();
     if (r[b.size - 1].id < sel.id_lo || r[0].id > sel.id_hi) return;
     std::size_t a = sel.id_lo > r[0].id ? lower_bound(b, sel.id_lo) : 0;
-    const auto changes = [&](const SampleRecord& q) {
-      return sel.takes_class(q.class_id) &&
-             static_cast<float>(std::min(1.0, factor * double(q.opacity))) != q.opacity;
-    };
-    while (a < b.size && r[a].id <= sel.id_hi && !changes(r[a])) ++a;
-    if (a == b.size || r[a].id > sel.id_hi) return;
-    const std::size_t last = r[b.size - 1].id <= sel.id_hi ? b.size - 1 : lower_bound(b, sel.id_hi + 1) - 1;
-    // Records a..last are those in the depth range: only the class is left to test.
+    const std::size_t end = r[b.size - 1].id <= sel.id_hi ? b.size : lower_bound(b, sel.id_hi + 1);
+    // Records [a, end) are those in the depth range: only the class is left
+    // to test, first on the folded mask (one shift), then exactly.
     const bool every_class = sel.classes.none();
+    const auto takes = [&](std::uint8_t c) {
+      return ((mask >> (c & 63)) & 1) && (every_class || sel.classes.test(c));
+    };
+    const auto changes = [&](const SampleRecord& q) {
+      return takes(q.class_id) && static_cast<float>(std::min(1.0, factor * double(q.opacity))) != q.opacity;
+    };
+    while (a < end && !changes(r[a])) ++a;
+    if (a == end) return;
+    const std::size_t last = end - 1;
     edit(bp, a, last, st, [&](std::size_t, SampleRecord& q) {
-      if (!every_class && !sel.classes.test(q.class_id)) return false;
+      if (!takes(q.class_id)) return false;
       const auto o = static_cast<float>(std::min(1.0, factor * double(q.opacity)));
       if (o == q.opacity) return false;
       q.opacity = o;

@@ -69,10 +69,10 @@ class VpRenderer final : public Renderer {
       if (x + 4 < e.region.x1) plane_->prefetch(x + 4, y);
       if (!e.region.contains(x, y, w)) return;
       const EditStats st = plane_->scale_pixel(x, y, sel, e.factor);
+      note_dropped(st, ends_[index(x, y)]);
       if (st.pixels == 0) return;
       c.cells_written += st.cells_written;
       ++c.pixels;
-      note_dropped(st, ends_[index(x, y)]);
       continue_ray(x, y, c);
     });
   }
