@@ -61,11 +61,13 @@ class Arena {
     n = (n + 15) & ~std::size_t(15);
     Local& l = local();
     if (l.arena != id_ || std::size_t(l.end - l.at) < n) {
-      std::lock_guard<std::mutex> lock(mutex_);
-      const std::size_t last = chunks_.empty() ? 0 : chunks_.back().size;
+      // A thread's chunks in this arena double from 64 KiB to 4 MiB, so a
+      // thread that allocates once (a continued ray) takes little.
+      const std::size_t last = l.arena == id_ ? l.size : 0;
       const std::size_t size = std::max(n, std::clamp<std::size_t>(2 * last, std::size_t(64) << 10, std::size_t(4) << 20));
+      std::lock_guard<std::mutex> lock(mutex_);
       chunks_.push_back({new std::byte[size], size});
-      l = {id_, chunks_.back().mem, chunks_.back().mem + size};
+      l = {id_, chunks_.back().mem, chunks_.back().mem + size, size};
     }
     void* p = l.at;
     l.at += n;
@@ -87,6 +89,7 @@ class Arena {
     std::uint64_t arena = 0;  // which arena the chunk below belongs to
     std::byte* at = nullptr;
     std::byte* end = nullptr;
+    std::size_t size = 0;  // of that chunk
   };
   static Local& local() {
     thread_local Local l;
