@@ -5,7 +5,9 @@
 // on the Bayer path, whose cells are implied by cumulative counts.
 #pragma once
 
+#include <cstdint>
 #include <memory>
+#include <stdexcept>
 
 #include "engine/virtual_plane.h"
 
@@ -25,8 +27,10 @@ struct VirtualPlane::Impl {
   virtual EditStats drop_behind_full(int, int) { return {}; }
   virtual void prefetch(int, int) const {}
   virtual std::unique_ptr<Impl> clone() const = 0;
-  virtual EditStats scale_opacity(const Selection& sel, double factor) = 0;
-  virtual EditStats scale_pixel(int x, int y, const Selection& sel, double factor) = 0;
+  // The selective edit on one pixel (`folded`: the selection's classes as
+  // fold_classes gives them); VirtualPlane::scale_opacity and scale_pixel
+  // check the call and walk the pixels.
+  virtual void scale_at(int x, int y, const Selection& sel, std::uint64_t folded, double factor, EditStats& st) = 0;
   virtual glm::vec4 pixel(int x, int y) const = 0;
   virtual bool allocated(int x, int y) const = 0;
   virtual int filled(int x, int y) const = 0;
@@ -57,8 +61,28 @@ inline SampleRecord record(const Sample& s) {
   return r;
 }
 
-// The factor edit's checks, shared by both implementations.
+// The checks both implementations make before touching a pixel, so that a
+// bad call changes nothing. The factor of a scaling edit:
 void check_factor(double factor);
+// A batch to append behind the sample with depth key `last` (-1: none).
+inline void check_fill(std::span<const Sample> in, std::int64_t last) {
+  for (const Sample& s : in) {
+    if (std::int64_t(s.id) <= last) throw std::invalid_argument("virtual plane: sample ids must increase front to back");
+    if (s.id > max_sample_id) throw std::invalid_argument("virtual plane: sample id above 2^31 - 1");
+    last = s.id;
+  }
+}
+// Samples to insert; holds(id): the pixel already has a sample with that key.
+template <class Holds>
+void check_insert(std::span<const Sample> in, Holds&& holds) {
+  for (std::size_t i = 0; i < in.size(); ++i) {
+    if (in[i].id > max_sample_id) throw std::invalid_argument("virtual plane: sample id above 2^31 - 1");
+    if (i > 0 && in[i].id <= in[i - 1].id)
+      throw std::invalid_argument("virtual plane: insert: ids must increase front to back");
+    if (holds(in[i].id))
+      throw std::invalid_argument("virtual plane: insert: the pixel already holds a sample with that id");
+  }
+}
 
 }  // namespace plane_detail
 

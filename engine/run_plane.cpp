@@ -136,7 +136,6 @@ inline double term_of(float o) {
   return std::log1p(-double(o));
 }
 
-std::uint64_t class_mask(const Selection& sel) { return sel.folded ? sel.folded : fold_classes(sel.classes); }
 
 // Positions [p0, max(old end, new end)) whose owner differs between an old
 // and a new list of runs (depth key, end), ends non-decreasing from p0.
@@ -180,12 +179,7 @@ class RunPlane final : public VirtualPlane::Impl {
     if (in.empty()) return 0;
     Block*& bp = slot(x, y);
     // Check the whole batch before touching the pixel: a bad batch changes nothing.
-    std::int64_t last = bp && bp->size ? std::int64_t(bp->recs()[bp->size - 1].id) : -1;
-    for (const Sample& s : in) {
-      if (std::int64_t(s.id) <= last) throw std::invalid_argument("virtual plane: sample ids must increase front to back");
-      if (s.id > max_sample_id) throw std::invalid_argument("virtual plane: sample id above 2^31 - 1");
-      last = s.id;
-    }
+    plane_detail::check_fill(in, bp && bp->size ? std::int64_t(bp->recs()[bp->size - 1].id) : -1);
     reserve(bp, (bp ? bp->size : 0) + in.size());
     Block& b = *bp;
     SampleRecord* r = b.recs();
@@ -257,34 +251,10 @@ class RunPlane final : public VirtualPlane::Impl {
     return st;
   }
 
-  EditStats scale_opacity(const Selection& sel, double factor) override {
-    EditStats st;
-    plane_detail::check_factor(factor);
-    if (sel.mask && sel.mask->size() != static_cast<std::size_t>(config.width) * config.height)
-      throw std::invalid_argument("virtual plane: the selection mask must have one entry per pixel");
-    const int x0 = std::max(sel.x0, 0), y0 = std::max(sel.y0, 0);
-    const int x1 = std::min(sel.x1, config.width), y1 = std::min(sel.y1, config.height);
-    const std::uint64_t mask = class_mask(sel);
-    for (int y = y0; y < y1; ++y)
-      for (int x = x0; x < x1; ++x) {
-        const std::size_t pi = static_cast<std::size_t>(y) * config.width + x;
-        if (sel.mask && !(*sel.mask)[pi]) continue;
-        if (!pixels_[pi] || !(masks_[pi] & mask)) continue;
-        const std::size_t reopened = st.reopened;
-        scale(pixels_[pi], sel, mask, factor, st);
-        if (st.reopened > reopened) st.continuations.push_back({x, y, n_ - pixels_[pi]->filled});
-      }
-    return st;
-  }
-
-  EditStats scale_pixel(int x, int y, const Selection& sel, double factor) override {
-    EditStats st;
-    plane_detail::check_factor(factor);
+  void scale_at(int x, int y, const Selection& sel, std::uint64_t folded, double factor, EditStats& st) override {
     Block*& bp = slot(x, y);
-    const std::uint64_t mask = class_mask(sel);
     // O(1) and without touching the pixel's block: no record of a selected class.
-    if (bp && (masks_[index(x, y)] & mask)) scale(bp, sel, mask, factor, st);
-    return st;
+    if (bp && (masks_[index(x, y)] & folded)) scale(bp, sel, folded, factor, st);
   }
 
   EditStats refine(int x, int y, std::span<const Replacement> reps) override {
@@ -331,13 +301,7 @@ class RunPlane final : public VirtualPlane::Impl {
     EditStats st;
     if (in.empty()) return st;
     const Block* q = find(x, y);
-    for (std::size_t i = 0; i < in.size(); ++i) {
-      if (in[i].id > max_sample_id) throw std::invalid_argument("virtual plane: sample id above 2^31 - 1");
-      if (i > 0 && in[i].id <= in[i - 1].id)
-        throw std::invalid_argument("virtual plane: insert: ids must increase front to back");
-      if (q && index_of(*q, in[i].id) >= 0)
-        throw std::invalid_argument("virtual plane: insert: the pixel already holds a sample with that id");
-    }
+    plane_detail::check_insert(in, [&](std::uint32_t id) { return q && index_of(*q, id) >= 0; });
     Block*& bp = slot(x, y);
     reserve(bp, bp ? bp->size : 0);
     ++st.pixels;

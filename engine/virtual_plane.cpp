@@ -297,13 +297,7 @@ class PlaneT final : public VirtualPlane::Impl {
     // Check the whole batch before touching the pixel: a bad batch changes nothing.
     {
       const Pixel* q = find(x, y);
-      std::int64_t last = q && !q->samples.empty() ? std::int64_t(q->samples.back().id) : -1;
-      for (const Sample& s : in) {
-        if (std::int64_t(s.id) <= last)
-          throw std::invalid_argument("virtual plane: sample ids must increase front to back");
-        if (s.id > max_sample_id) throw std::invalid_argument("virtual plane: sample id above 2^31 - 1");
-        last = s.id;
-      }
+      plane_detail::check_fill(in, q && !q->samples.empty() ? std::int64_t(q->samples.back().id) : -1);
     }
     Pixel& p = get(x, y);
     std::size_t written = 0;
@@ -372,31 +366,8 @@ class PlaneT final : public VirtualPlane::Impl {
     return st;
   }
 
-  EditStats scale_opacity(const Selection& sel, double factor) override {
-    EditStats st;
-    plane_detail::check_factor(factor);
-    if (sel.mask && sel.mask->size() != static_cast<std::size_t>(config.width) * config.height)
-      throw std::invalid_argument("virtual plane: the selection mask must have one entry per pixel");
-    const int x0 = std::max(sel.x0, 0), y0 = std::max(sel.y0, 0);
-    const int x1 = std::min(sel.x1, config.width), y1 = std::min(sel.y1, config.height);
-    for (int y = y0; y < y1; ++y)
-      for (int x = x0; x < x1; ++x) {
-        const std::size_t pi = static_cast<std::size_t>(y) * config.width + x;
-        if (sel.mask && !(*sel.mask)[pi]) continue;
-        Pixel* p = pixels_[pi].get();
-        if (!p) continue;
-        const std::size_t reopened = st.reopened;
-        scale(*p, x, y, sel, factor, st);
-        if (st.reopened > reopened) st.continuations.push_back({x, y, path.cells() - p->filled});
-      }
-    return st;
-  }
-
-  EditStats scale_pixel(int x, int y, const Selection& sel, double factor) override {
-    EditStats st;
-    plane_detail::check_factor(factor);
+  void scale_at(int x, int y, const Selection& sel, std::uint64_t, double factor, EditStats& st) override {
     if (Pixel* p = find(x, y)) scale(*p, x, y, sel, factor, st);
-    return st;
   }
 
   void scale(Pixel& p, int x, int y, const Selection& sel, double factor, EditStats& st) {
@@ -512,13 +483,7 @@ class PlaneT final : public VirtualPlane::Impl {
     if (in.empty()) return st;
     {
       const Pixel* q = find(x, y);
-      for (std::size_t i = 0; i < in.size(); ++i) {
-        if (in[i].id > max_sample_id) throw std::invalid_argument("virtual plane: sample id above 2^31 - 1");
-        if (i > 0 && in[i].id <= in[i - 1].id)
-          throw std::invalid_argument("virtual plane: insert: ids must increase front to back");
-        if (q && index_of(*q, in[i].id) >= 0)
-          throw std::invalid_argument("virtual plane: insert: the pixel already holds a sample with that id");
-      }
+      plane_detail::check_insert(in, [&](std::uint32_t id) { return q && index_of(*q, id) >= 0; });
     }
     Pixel& p = get(x, y);
     const int old_vacant = path.cells() - p.filled;
@@ -1084,8 +1049,32 @@ EditStats VirtualPlane::intensify(int x, int y, std::uint32_t id, double o) {
   return set_opacity(x, y, id, o);
 }
 EditStats VirtualPlane::refine(int x, int y, std::span<const Replacement> r) { return impl_->refine(x, y, r); }
-EditStats VirtualPlane::scale_opacity(const Selection& s, double f) { return impl_->scale_opacity(s, f); }
-EditStats VirtualPlane::scale_pixel(int x, int y, const Selection& s, double f) { return impl_->scale_pixel(x, y, s, f); }
+// Both implementations edit pixel by pixel (Impl::scale_at); the checks,
+// the rectangle, the mask and the continuations are here, once.
+EditStats VirtualPlane::scale_opacity(const Selection& sel, double factor) {
+  EditStats st;
+  plane_detail::check_factor(factor);
+  const PlaneConfig& c = config();
+  if (sel.mask && sel.mask->size() != static_cast<std::size_t>(c.width) * c.height)
+    throw std::invalid_argument("virtual plane: the selection mask must have one entry per pixel");
+  const std::uint64_t folded = sel.folded ? sel.folded : fold_classes(sel.classes);
+  const int x0 = std::max(sel.x0, 0), y0 = std::max(sel.y0, 0);
+  const int x1 = std::min(sel.x1, c.width), y1 = std::min(sel.y1, c.height);
+  for (int y = y0; y < y1; ++y)
+    for (int x = x0; x < x1; ++x) {
+      if (sel.mask && !(*sel.mask)[static_cast<std::size_t>(y) * c.width + x]) continue;
+      const std::size_t reopened = st.reopened;
+      impl_->scale_at(x, y, sel, folded, factor, st);
+      if (st.reopened > reopened) st.continuations.push_back({x, y, cells_per_pixel() - impl_->filled(x, y)});
+    }
+  return st;
+}
+EditStats VirtualPlane::scale_pixel(int x, int y, const Selection& sel, double factor) {
+  EditStats st;
+  plane_detail::check_factor(factor);
+  impl_->scale_at(x, y, sel, sel.folded ? sel.folded : fold_classes(sel.classes), factor, st);
+  return st;
+}
 glm::vec4 VirtualPlane::pixel(int x, int y) const { return impl_->pixel(x, y); }
 std::vector<glm::vec4> VirtualPlane::image() const {
   std::vector<glm::vec4> img(static_cast<std::size_t>(config().width) * config().height);

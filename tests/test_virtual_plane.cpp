@@ -586,7 +586,6 @@ TEST(VirtualPlane, EditsAndRefinementsMakeNoHeapAllocation) {
       const SampleRecord& r = recs[0];
       if (recs[1].id <= r.id + 1) continue;
       fine.assign({Sample{glm::vec3(0.5f), 0.2, 1, r.id}, Sample{glm::vec3(0.7f), 0.3, 2, r.id + 1}});
-      if (fine.capacity() < 2) continue;
       reps[0] = Replacement{r.id, fine};
       refined += vp.refine(p % 16, p / 16, reps).pixels;
     }
@@ -616,7 +615,6 @@ TEST(VirtualPlane, RefinementCountsAreNewstpWithTheRoundingCarried) {
       for (int i = 0; i < m; ++i) fine.push_back(random_sample(rng, ray[a].id + static_cast<std::uint32_t>(i)));
       const Replacement rep{ray[a].id, fine};
       const int n = 64;
-      const int have = vp.samples(0, 0)[a].count;
       vp.refine(0, 0, std::span(&rep, 1));
       ASSERT_EQ(vp.validate(), "");
       // The merged sequence, and its carry counts computed here.
@@ -643,7 +641,6 @@ TEST(VirtualPlane, RefinementCountsAreNewstpWithTheRoundingCarried) {
       std::vector<double> ob(o.begin() + static_cast<std::ptrdiff_t>(a), o.begin() + static_cast<std::ptrdiff_t>(a + fine.size()));
       const double front = a > 0 ? std::exp([&] { double s = 0; for (std::size_t j = 0; j < a; ++j) s += std::log1p(-o[j]); return s; }()) : 1.0;
       EXPECT_NEAR(given, n * front * composite_opacity(ob), 1.0) << "trial " << trial;
-      (void)have;
     }
 }
 

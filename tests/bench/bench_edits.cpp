@@ -14,7 +14,9 @@
 
 #include <chrono>
 #include <cmath>
+#include <cstdio>
 #include <cstdlib>
+#include <string>
 #include <map>
 #include <memory>
 #include <tuple>
@@ -81,8 +83,14 @@ const engine::Renderer& before(engine::Method m, int k, Step step) {
     const World& w = world();
     engine::RendererOptions o;
     o.plane.rate = k;
-    if (const char* e = std::getenv("VPLANE_BENCH_RAYS"))
-      o.vp_rays = std::string(e) == "full" ? engine::VpRays::full : std::string(e) == "keep" ? engine::VpRays::keep : engine::VpRays::threshold;
+    if (const char* e = std::getenv("VPLANE_BENCH_RAYS")) {
+      const std::string v = e;
+      if (v != "full" && v != "threshold" && v != "keep") {
+        std::fprintf(stderr, "bench_edits: VPLANE_BENCH_RAYS must be full, threshold or keep, not '%s'\n", e);
+        std::exit(2);
+      }
+      o.vp_rays = v == "full" ? engine::VpRays::full : v == "keep" ? engine::VpRays::keep : engine::VpRays::threshold;
+    }
     r = engine::make_renderer(m, *w.scene, w.base, o);
     engine::Counters c;
     r->render(c);
@@ -102,8 +110,8 @@ void BM_Edit(benchmark::State& st) {
   double seconds = 0.0;
   // Cold caches, as a protocol that interleaves methods sees them: a
   // buffer larger than the last-level cache is written between clone and edit.
-  static std::vector<char> flush(std::size_t(64) << 20);
   const bool cold = std::getenv("VPLANE_BENCH_COLD") != nullptr;
+  static std::vector<char> flush(cold ? std::size_t(64) << 20 : 0);
   for (auto _ : st) {
     auto r = b.clone();
     engine::Counters c;
