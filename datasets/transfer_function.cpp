@@ -190,6 +190,7 @@ TransferFunction TransferFunction::parse(std::string_view json_text, const std::
     tf.classes_.push_back(std::move(c));
     tf.los_.push_back(tf.classes_.back().lo);
   }
+  tf.build_lut();
   return tf;
 }
 
@@ -235,6 +236,7 @@ TransferFunction TransferFunction::sloth_default() {
   TransferFunction tf;
   tf.classes_ = std::move(classes);
   for (const auto& c : tf.classes_) tf.los_.push_back(c.lo);
+  tf.build_lut();
   return tf;
 }
 
@@ -275,7 +277,70 @@ int TransferFunction::classify(float v) const {
   return v < classes_[i].hi ? static_cast<int>(i) : -1;
 }
 
+void TransferFunction::build_lut() {
+  lut_.clear();
+  if (classes_.empty()) return;
+  const double lo = classes_.front().lo, hi = classes_.back().hi;
+  if (!(hi > lo) || !std::isfinite(hi - lo)) return;
+  constexpr std::size_t bins = 4096;
+  lut_lo_ = lo;
+  lut_scale_ = double(bins) / (hi - lo);
+  // Every class end and ramp point: a bin is answered from the table only
+  // if none lies in it or its two neighbours (a value's computed bin may be
+  // off by one from rounding), so a whole three-bin stretch has one class
+  // and one ramp segment.
+  std::vector<double> edges;
+  for (const MaterialClass& c : classes_) {
+    edges.push_back(c.lo);
+    edges.push_back(c.hi);
+    for (const glm::vec2& q : c.opacity) edges.push_back(q.x);
+  }
+  std::sort(edges.begin(), edges.end());
+  lut_.assign(bins, lut_ambiguous);
+  const double w = (hi - lo) / double(bins);
+  for (std::size_t k = 0; k < bins; ++k) {
+    const double r0 = lo + (double(k) - 1.0) * w, r1 = lo + (double(k) + 2.0) * w;
+    const auto e = std::lower_bound(edges.begin(), edges.end(), r0);
+    if (e != edges.end() && *e <= r1) continue;
+    const auto mid = static_cast<float>(lo + (double(k) + 0.5) * w);
+    const int id = classify(mid);
+    std::uint32_t seg = 0;
+    if (id >= 0) {
+      const auto& p = classes_[static_cast<std::size_t>(id)].opacity;
+      if (p.size() >= 0xffff) continue;  // segment numbers need 16 bits
+      if (p.empty() || mid <= p.front().x) seg = 0;
+      else if (mid >= p.back().x) seg = 0xffff;
+      else seg = static_cast<std::uint32_t>(std::upper_bound(p.begin(), p.end(), mid, [](float value, const glm::vec2& q) {
+                                              return value < q.x;
+                                            }) - p.begin());
+    }
+    lut_[k] = static_cast<std::uint32_t>(id + 1) | seg << 16;
+  }
+}
+
 TransferFunction::Sample TransferFunction::lookup(float v) const {
+  const double kb = (double(v) - lut_lo_) * lut_scale_;
+  if (kb >= 0.0 && kb < double(lut_.size())) {
+    const std::uint32_t e = lut_[static_cast<std::size_t>(kb)];
+    if (e != lut_ambiguous) {
+      const std::uint32_t id1 = e & 0xffffu;
+      if (id1 == 0) return {-1, 0.0f, glm::vec3(0.0f)};
+      const MaterialClass& c = classes_[id1 - 1];
+      const std::uint32_t seg = e >> 16;
+      const auto& p = c.opacity;
+      float o;
+      if (p.empty()) o = 0.0f;
+      else if (seg == 0) o = p.front().y;
+      else if (seg == 0xffff) o = p.back().y;
+      else {
+        // ramp_at's formula on the segment it would find.
+        const glm::vec2 b = p[seg], a = p[seg - 1];
+        const double t = (static_cast<double>(v) - a.x) / (static_cast<double>(b.x) - a.x);
+        o = static_cast<float>(a.y + t * (static_cast<double>(b.y) - a.y));
+      }
+      return {static_cast<int>(id1) - 1, o, c.colour};
+    }
+  }
   const int id = classify(v);
   if (id < 0) return {-1, 0.0f, glm::vec3(0.0f)};
   const MaterialClass& c = classes_[static_cast<std::size_t>(id)];

@@ -5,6 +5,7 @@
 // The JSON format is described in the README section "Transfer functions".
 #pragma once
 
+#include <cstdint>
 #include <string>
 #include <string_view>
 #include <vector>
@@ -52,7 +53,11 @@ class TransferFunction {
     float opacity;  // per unit_distance
     glm::vec3 colour;
   };
-  // Transparent values give {-1, 0, {0, 0, 0}}.
+  // Transparent values give {-1, 0, {0, 0, 0}}. Through a table of value
+  // bins built once per function: a bin that no class end or ramp point
+  // comes near answers with its class and ramp segment; the others (and
+  // values outside the table) take the binary search. The same answer as
+  // classify() and the ramp, bit for bit.
   Sample lookup(float v) const;
 
   double unit_distance() const { return unit_distance_; }
@@ -71,6 +76,13 @@ class TransferFunction {
   double unit_distance_ = 1.0;
   std::vector<MaterialClass> classes_;  // sorted, disjoint ranges
   std::vector<float> los_;              // classes_[i].lo, for the binary search
+  // The bin table: bin k covers [lut_lo_ + k / lut_scale_, ...); an entry
+  // is (class + 1) | segment << 16 (class 0 = no class, segment 0 / 0xffff
+  // = the ramp's held start / end), or ambiguous (take the search).
+  void build_lut();
+  static constexpr std::uint32_t lut_ambiguous = 0xffffffffu;
+  double lut_lo_ = 0.0, lut_scale_ = 0.0;
+  std::vector<std::uint32_t> lut_;
 };
 
 }  // namespace vplane::datasets

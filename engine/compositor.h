@@ -13,8 +13,9 @@
 namespace vplane::engine {
 
 // Opacity for a sample spacing `ratio` times the one `o` was defined for:
-// 1 - (1 - o)^ratio, computed as -expm1(ratio * log1p(-o)) so that tiny
-// opacities keep their digits; o = 1 stays 1, o = 0 stays 0.
+// 1 - (1 - o)^ratio, computed so that tiny opacities keep their digits:
+// for a whole ratio up to 16 as a sum of positive terms, otherwise as
+// -expm1(ratio * log1p(-o)); o = 1 stays 1, o = 0 stays 0.
 double correct_opacity(double o, double ratio);
 
 class ExactCompositor {
@@ -33,6 +34,18 @@ class ExactCompositor {
     transmittance_ = std::exp(log_t_);
   }
   void add(const Sample& s) { add(glm::dvec3(s.colour), s.opacity); }
+  // The same for a sample the sampler handed out with its term
+  // log1p(-opacity) (Scene::walk_to): no log1p again. Falls back to add()
+  // unless the opacity is one a sample can carry, in (0, 1].
+  void add(const Sample& s, double term) {
+    if (!(s.opacity > 0.0 && s.opacity <= 1.0)) return add(s);
+    ++count_;
+    const glm::dvec3 c(std::isfinite(s.colour.r) ? s.colour.r : 0.0, std::isfinite(s.colour.g) ? s.colour.g : 0.0,
+                       std::isfinite(s.colour.b) ? s.colour.b : 0.0);
+    colour_ += (transmittance_ * s.opacity) * c;
+    log_t_ += term;
+    transmittance_ = std::exp(log_t_);
+  }
 
   const glm::dvec3& colour() const { return colour_; }
   double alpha() const { return -std::expm1(log_t_); }
@@ -50,5 +63,7 @@ class ExactCompositor {
 
 // Composite of a whole sequence, front to back.
 glm::dvec4 composite(std::span<const Sample> samples);
+// The same with each sample's log1p(-opacity) given (terms[i] for samples[i]).
+glm::dvec4 composite(std::span<const Sample> samples, std::span<const double> terms);
 
 }  // namespace vplane::engine

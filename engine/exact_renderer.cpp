@@ -18,13 +18,7 @@ class ExactRenderer final : public Renderer {
   void render(Counters& counters) override {
     const int w = scene_.width(), h = scene_.height();
     image_.assign(static_cast<std::size_t>(w) * h, glm::vec4(0.0f));
-    for_pixels(0, 0, w, h, counters, [&](int x, int y, Counters& c) {
-      thread_local std::vector<Sample> s;
-      s.clear();
-      scene_.walk(state_, x, y, 0, 0.0, s, c);
-      ++c.pixels;
-      image_[static_cast<std::size_t>(y) * w + x] = glm::vec4(composite(s));
-    });
+    for_pixels(0, 0, w, h, counters, [&](int x, int y, Counters& c) { render_pixel(x, y, c); });
   }
   void edit(const OpacityEdit& e, Counters& counters) override {
     check(e);
@@ -42,19 +36,25 @@ class ExactRenderer final : public Renderer {
     const std::vector<std::uint32_t> changed = lower_pixel_levels(pixels, level);
     if (image_.empty()) return;
     const int w = scene_.width();
-    for_pixel_list(changed, w, counters, [&](int x, int y, Counters& c) {
-      thread_local std::vector<Sample> s;
-      s.clear();
-      scene_.walk(state_, x, y, 0, 0.0, s, c);
-      ++c.pixels;
-      image_[static_cast<std::size_t>(y) * w + x] = glm::vec4(composite(s));
-    });
+    for_pixel_list(changed, w, counters, [&](int x, int y, Counters& c) { render_pixel(x, y, c); });
   }
   std::vector<glm::vec4> image() const override { return image_; }
   Bytes bytes() const override { return {{{"image", image_.capacity() * sizeof(glm::vec4)}}, {}}; }
   std::unique_ptr<Renderer> clone() const override { return std::make_unique<ExactRenderer>(*this); }
 
  private:
+  // The walk hands out each sample's log1p(-O) with it, which the
+  // compositor would otherwise compute again.
+  void render_pixel(int x, int y, Counters& c) {
+    thread_local std::vector<Sample> s;
+    thread_local std::vector<double> terms;
+    s.clear();
+    terms.clear();
+    scene_.walk_to(state_, x, y, 0, 0.0, scene_.stop_log_t(), s, c, &terms);
+    ++c.pixels;
+    image_[static_cast<std::size_t>(y) * scene_.width() + x] = glm::vec4(composite(s, terms));
+  }
+
   std::vector<glm::vec4> image_;
 };
 

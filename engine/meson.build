@@ -5,6 +5,7 @@ engine_sources = files(
   'virtual_plane.cpp',
   'run_plane.cpp',
   'camera.cpp',
+  'gradient_bricks.cpp',
   'scene.cpp',
   'renderer.cpp',
   'exact_renderer.cpp',

@@ -75,7 +75,41 @@ Scene::Scene(Camera camera, std::vector<LevelSpec> specs, datasets::TransferFunc
   // The octree of each level: a leaf is transparent if the transfer
   // function is transparent over the values its samples can read.
   if (options_.brick > 0)
-    for (Level& lv : levels_) lv.tree = std::make_shared<octree::Octree>(lv.spec.volume, tf_, options_.brick);
+    for (Level& lv : levels_) {
+      lv.tree = std::make_shared<octree::Octree>(lv.spec.volume, tf_, options_.brick);
+      build_bricks(lv);
+    }
+}
+
+void Scene::build_bricks(Level& lv) {
+  const auto& d = lv.volume->dims();
+  lv.u_hi[0] = double(d.x - 2);
+  lv.u_hi[1] = double(d.y - 2);
+  lv.u_hi[2] = double(d.z - 2);
+  lv.bricks.reset();
+  if (lv.tree && options_.shading.enabled && options_.gradient_bricks && d.x >= 3 && d.y >= 3 && d.z >= 3)
+    lv.bricks = std::make_shared<const GradientBricks>(*lv.volume, *lv.tree);
+}
+
+std::size_t Scene::brick_bytes() const {
+  std::size_t n = 0;
+  for (const Level& lv : levels_)
+    if (lv.bricks) n += lv.bricks->bytes();
+  return n;
+}
+
+double Scene::brick_seconds() const {
+  double t = 0.0;
+  for (const Level& lv : levels_)
+    if (lv.bricks) t += lv.bricks->build_seconds();
+  return t;
+}
+
+bool Scene::brick_gradient(int level, const glm::dvec3& p, glm::dvec3& g) const {
+  float vg[4];
+  if (!brick_sample(levels_.at(static_cast<std::size_t>(level)), p, vg)) return false;
+  g = glm::dvec3(vg[1], vg[2], vg[3]);
+  return true;
 }
 
 double Scene::transparent_bricks(int level) const {
@@ -94,6 +128,7 @@ void Scene::set_transfer_function(datasets::TransferFunction tf) {
   for (Level& lv : levels_) {
     lv.opacity_ratio = options_.step * lv.spec.factor / tf_.unit_distance();
     if (lv.tree) lv.tree->set_transfer_function(tf_);
+    build_bricks(lv);  // the visible leaves have changed
   }
 }
 
@@ -161,28 +196,100 @@ float Scene::value(const Level& lv, const glm::dvec3& p) const {
   return lerp(lerp(c00, c10, f[1]), lerp(c01, c11, f[1]), f[2]);
 }
 
+namespace {
+
+using f4 = float __attribute__((vector_size(16)));
+
+inline f4 load4(const float* p) {
+  f4 v;
+  __builtin_memcpy(&v, p, sizeof v);
+  return v;
+}
+
+// a + t (b - a), as value() interpolates (t = 0 gives a exactly: every
+// voxel in a brick is finite).
+inline f4 lerp4(f4 a, f4 b, float t) { return a + t * (b - a); }
+
+// x^n: by squaring for a whole n up to 64 (the usual shininess), else powf.
+inline float specular_power(float x, float n) {
+  if (n >= 0.0f && n <= 64.0f && n == std::floor(n)) {
+    auto k = static_cast<unsigned>(n);
+    float r = 1.0f, b = x;
+    while (k) {
+      if (k & 1u) r *= b;
+      b *= b;
+      k >>= 1u;
+    }
+    return r;
+  }
+  return std::pow(x, n);
+}
+
+}  // namespace
+
+bool Scene::brick_sample(const Level& lv, const glm::dvec3& p, float vg[4]) const {
+  if (!lv.bricks) return false;
+  const glm::dvec3 u = p * lv.inv_spacing - 0.5;
+  // Inside [1, n - 2] on every axis the six lookups never clamp (and the
+  // negated form sends NaN to the slow path).
+  if (!(u.x >= 1.0 && u.y >= 1.0 && u.z >= 1.0 && u.x <= lv.u_hi[0] && u.y <= lv.u_hi[1] && u.z <= lv.u_hi[2]))
+    return false;
+  const GradientBricks& b = *lv.bricks;
+  const std::int64_t ix = static_cast<std::int64_t>(u.x), iy = static_cast<std::int64_t>(u.y),
+                     iz = static_cast<std::int64_t>(u.z);
+  const int L = b.leaf();
+  std::int64_t bx, by, bz, lx, ly, lz;
+  if (const int s = b.leaf_shift(); s >= 0) {
+    bx = ix >> s, by = iy >> s, bz = iz >> s;
+    lx = ix & (L - 1), ly = iy & (L - 1), lz = iz & (L - 1);
+  } else {
+    bx = ix / L, by = iy / L, bz = iz / L;
+    lx = ix - bx * L, ly = iy - by * L, lz = iz - bz * L;
+  }
+  const float* base = b.brick(bx, by, bz);
+  if (!base) return false;
+  const std::int64_t e = L + 1;
+  const float* c = base + ((lz * e + ly) * e + lx) * 4;
+  const std::int64_t dy = e * 4, dz = e * e * 4;
+  const float fx = static_cast<float>(u.x - double(ix)), fy = static_cast<float>(u.y - double(iy)),
+              fz = static_cast<float>(u.z - double(iz));
+  const f4 c00 = lerp4(load4(c), load4(c + 4), fx);
+  const f4 c10 = lerp4(load4(c + dy), load4(c + dy + 4), fx);
+  const f4 c01 = lerp4(load4(c + dz), load4(c + dz + 4), fx);
+  const f4 c11 = lerp4(load4(c + dz + dy), load4(c + dz + dy + 4), fx);
+  const f4 r = lerp4(lerp4(c00, c10, fy), lerp4(c01, c11, fy), fz);
+  __builtin_memcpy(vg, &r, sizeof r);
+  return true;
+}
+
+glm::dvec3 Scene::gradient(const Level& lv, const glm::dvec3& p) const {
+  const glm::dvec3& h = lv.spacing;
+  return {(value(lv, p + glm::dvec3(h.x, 0, 0)) - value(lv, p - glm::dvec3(h.x, 0, 0))) / (2.0 * h.x),
+          (value(lv, p + glm::dvec3(0, h.y, 0)) - value(lv, p - glm::dvec3(0, h.y, 0))) / (2.0 * h.y),
+          (value(lv, p + glm::dvec3(0, 0, h.z)) - value(lv, p - glm::dvec3(0, 0, h.z))) / (2.0 * h.z)};
+}
+
 bool Scene::classify(int level, const glm::dvec3& p, const glm::dvec3& dir, Sample& s) const {
   return sample(levels_.at(static_cast<std::size_t>(level)), p, dir, s, 0.0);
 }
 
 bool Scene::sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s, double ratio) const {
-  const auto c = tf_.lookup(value(lv, p));
+  float vg[4];
+  const bool from_brick = brick_sample(lv, p, vg);
+  const auto c = tf_.lookup(from_brick ? vg[0] : value(lv, p));
   if (c.class_id < 0 || !(c.opacity > 0.0f)) return false;
   s.opacity = ratio > 0.0 ? correct_opacity(c.opacity, ratio) : double(c.opacity);
   s.class_id = static_cast<std::uint8_t>(c.class_id);
   glm::vec3 col = c.colour;
   const ShadingOptions& sh = options_.shading;
   if (sh.enabled) {
-    const glm::dvec3& h = lv.spacing;
-    const glm::dvec3 g((value(lv, p + glm::dvec3(h.x, 0, 0)) - value(lv, p - glm::dvec3(h.x, 0, 0))) / (2.0 * h.x),
-                       (value(lv, p + glm::dvec3(0, h.y, 0)) - value(lv, p - glm::dvec3(0, h.y, 0))) / (2.0 * h.y),
-                       (value(lv, p + glm::dvec3(0, 0, h.z)) - value(lv, p - glm::dvec3(0, 0, h.z))) / (2.0 * h.z));
+    const glm::dvec3 g = from_brick ? glm::dvec3(vg[1], vg[2], vg[3]) : gradient(lv, p);
     const double len = glm::length(g);
     // Blinn-Phong with a headlight: light, view and half vector all lie
     // along the ray, two-sided.
     if (len > 1e-6 && std::isfinite(len)) {
       const float ndl = static_cast<float>(std::abs(glm::dot(g / len, dir)));
-      col = col * (sh.ambient + sh.diffuse * ndl) + glm::vec3(sh.specular * std::pow(ndl, sh.shininess));
+      col = col * (sh.ambient + sh.diffuse * ndl) + glm::vec3(sh.specular * specular_power(ndl, sh.shininess));
     } else {
       col = col * (sh.ambient + sh.diffuse);
     }

@@ -26,6 +26,7 @@
 #include "datasets/transfer_function.h"
 #include "datasets/volume.h"
 #include "engine/camera.h"
+#include "engine/gradient_bricks.h"
 #include "engine/sample.h"
 #include "octree/octree.h"
 
@@ -43,6 +44,10 @@ struct SceneOptions {
   double termination = 1e-4;
   double step = 1.0;  // finest sample step, in voxels (Camera::voxel())
   int brick = 8;      // octree leaves for empty-space skipping, in voxels of each level; 0 = no skipping
+  // Shading reads gradients precomputed in the visible leaves
+  // (engine/gradient_bricks.h) rather than six trilinear lookups per
+  // sample; the same gradients to float rounding. Needs skipping (brick > 0).
+  bool gradient_bricks = true;
 };
 
 // One level of detail: a volume covering the same box as the others, and
@@ -174,6 +179,17 @@ class Scene {
   bool classify(int level, const glm::dvec3& p, const glm::dvec3& dir, Sample& s) const;
   // The world length of one finest sample step (options().step voxels).
   double step_world() const { return step_world_; }
+  // Bytes and build seconds of the gradient bricks over all levels (0
+  // when shading or skipping is off).
+  std::size_t brick_bytes() const;
+  double brick_seconds() const;
+  // The sampler's two gradients at world point p of a level: from the
+  // bricks (false when p takes the six-lookup path) and the six-lookup
+  // central differences. For tests of their agreement.
+  bool brick_gradient(int level, const glm::dvec3& p, glm::dvec3& g) const;
+  glm::dvec3 central_gradient(int level, const glm::dvec3& p) const {
+    return gradient(levels_.at(static_cast<std::size_t>(level)), p);
+  }
   // log(termination), -inf when disabled.
   double stop_log_t() const { return stop_; }
 
@@ -215,6 +231,9 @@ class Scene {
     glm::dvec3 spacing, inv_spacing;
     double opacity_ratio;  // sample step over the TF's unit distance
     std::shared_ptr<octree::Octree> tree;  // empty-space skipping
+    // Values and gradients of the visible leaves (shading on, skipping on).
+    std::shared_ptr<const GradientBricks> bricks;
+    double u_hi[3];  // the fast path's u = p / spacing - 0.5 stays in [1, u_hi] per axis
   };
   static constexpr std::size_t max_levels = 17;
 
@@ -228,6 +247,12 @@ class Scene {
   // transfer function gives it.
   bool sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s, double ratio) const;
   float value(const Level& lv, const glm::dvec3& p) const;
+  // Central differences of the trilinear field at p (six lookups).
+  glm::dvec3 gradient(const Level& lv, const glm::dvec3& p) const;
+  // Value and gradient at p from the level's bricks (one lookup of 8
+  // corners); false when p has no brick or lies within a voxel of a face.
+  bool brick_sample(const Level& lv, const glm::dvec3& p, float vg[4]) const;
+  void build_bricks(Level& lv);
 
   Camera camera_;
   std::vector<Level> levels_;

@@ -43,4 +43,7 @@ if bench_dep.found()
   bench_edits = executable('bench_edits', files('bench/bench_edits.cpp'),
     include_directories : top_inc, dependencies : [engine_dep, bench_dep])
   benchmark('edits', bench_edits, timeout : 1800)
+  bench_sampler = executable('bench_sampler', files('bench/bench_sampler.cpp'),
+    include_directories : top_inc, dependencies : [engine_dep, bench_dep])
+  benchmark('sampler', bench_sampler, timeout : 1800)
 endif

@@ -3,6 +3,7 @@
 // and empty-space skipping that changes no sample.
 #include <gtest/gtest.h>
 
+#include <algorithm>
 #include <array>
 #include <cmath>
 #include <random>
@@ -120,6 +121,9 @@ TEST(Scene, BrickSkippingChangesNoSampleAndTakesFewer) {
     engine::SceneOptions a, b;
     a.brick = 0;
     b.brick = brick;
+    // Bit for bit with the six-lookup gradients on both sides (the bricks'
+    // gradients agree to float rounding: GradientBricksEqualCentralDifferences).
+    b.gradient_bricks = false;
     const engine::Scene sa = axis_scene(v, a), sb = axis_scene(v, b);
     const auto ortho = [&](const engine::SceneOptions& o) {
       return engine::Scene(engine::Camera::ortho(v->dims(), v->spacing(), glm::dvec3(0.3, -0.4, 1.0), glm::dvec3(0, 1, 0), 48, 40),
@@ -149,6 +153,73 @@ TEST(Scene, BrickSkippingChangesNoSampleAndTakesFewer) {
       EXPECT_EQ(ca.composited, cb.composited);
     }
   }
+}
+
+// The bricks' gradient (trilinear of the voxels' central differences) is
+// the six-lookup central difference of the trilinear field, up to float
+// rounding, everywhere the fast path answers: tolerance 1e-5 of the
+// field's gradient scale (values span 2200 over one voxel here). Points
+// within a voxel of a face take the six-lookup path.
+TEST(Scene, GradientBricksEqualCentralDifferences) {
+  for (const glm::dvec3 spacing : {glm::dvec3(1.0), glm::dvec3(0.7, 1.3, 2.0)}) {
+    auto v = random_body(5, {40, 36, 48});
+    v->set_spacing(spacing);
+    for (int brick : {4, 8, 5}) {
+      engine::SceneOptions o;
+      o.brick = brick;
+      const engine::Scene s = axis_scene(v, o);
+      ASSERT_GT(s.brick_bytes(), 0u);
+      std::mt19937_64 rng(11);
+      std::uniform_real_distribution<double> ux(0.0, 40.0 * spacing.x), uy(0.0, 36.0 * spacing.y),
+          uz(0.0, 48.0 * spacing.z);
+      int fast = 0, near_face = 0;
+      const double scale = 2200.0 / std::min({spacing.x, spacing.y, spacing.z});
+      for (int i = 0; i < 20000; ++i) {
+        const glm::dvec3 p(ux(rng), uy(rng), uz(rng));
+        glm::dvec3 g;
+        const glm::dvec3 u = p / spacing - 0.5;
+        const bool inside = u.x >= 1 && u.y >= 1 && u.z >= 1 && u.x <= 38 && u.y <= 34 && u.z <= 46;
+        if (!s.brick_gradient(0, p, g)) {
+          near_face += !inside;
+          continue;
+        }
+        ASSERT_TRUE(inside) << "the fast path answered within a voxel of a face";
+        ++fast;
+        const glm::dvec3 c = s.central_gradient(0, p);
+        for (int a = 0; a < 3; ++a) ASSERT_NEAR(g[a], c[a], 1e-5 * scale) << "axis " << a << " at " << p.x << "," << p.y << "," << p.z;
+      }
+      EXPECT_GT(fast, 5000) << "brick " << brick;
+      EXPECT_GT(near_face, 0);
+    }
+  }
+}
+
+// With and without the bricks, a walk hands out the same samples (same
+// keys and opacities: the value is interpolated the same way), colours
+// within float rounding of the shading.
+TEST(Scene, GradientBricksChangeNoSampleBeyondRounding) {
+  auto v = random_body(6, {40, 36, 64});
+  engine::SceneOptions a, b;
+  a.gradient_bricks = false;
+  const engine::Scene sa = axis_scene(v, a), sb = axis_scene(v, b);
+  ASSERT_EQ(sa.brick_bytes(), 0u);
+  ASSERT_GT(sb.brick_bytes(), 0u);
+  engine::Counters ca, cb;
+  double worst = 0.0;
+  for (int y = 0; y < sa.height(); ++y)
+    for (int x = 0; x < sa.width(); ++x) {
+      std::vector<engine::Sample> ra, rb;
+      sa.walk({}, x, y, 0, 0.0, ra, ca);
+      sb.walk({}, x, y, 0, 0.0, rb, cb);
+      ASSERT_EQ(ra.size(), rb.size());
+      for (std::size_t i = 0; i < ra.size(); ++i) {
+        ASSERT_EQ(ra[i].id, rb[i].id);
+        ASSERT_EQ(ra[i].opacity, rb[i].opacity);
+        for (int c = 0; c < 3; ++c) worst = std::max(worst, double(std::abs(ra[i].colour[c] - rb[i].colour[c])));
+      }
+    }
+  EXPECT_LE(worst, 1e-4);
+  EXPECT_EQ(ca.samples, cb.samples);
 }
 
 TEST(Scene, LevelsShareDepthKeysAndRefinementSwitchesSegments) {

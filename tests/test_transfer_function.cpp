@@ -316,3 +316,53 @@ TEST(TransferFunction, ShippedSlothFileMatchesTheDefault) {
       << file << " differs from TransferFunction::sloth_default().to_json()";
   expect_same(TransferFunction::load(file.string()), TransferFunction::sloth_default());
 }
+
+// lookup() answers most values from its bin table; it must give classify()
+// and the ramp's value bit for bit, at every class end and ramp point and
+// the floats around them (where a bin's computed index may be off by one),
+// and over a dense sweep. The reference ramp is the formula the README
+// states: linear between points, held beyond the ends.
+TEST(TransferFunction, LookupTableAgreesWithTheSearchBitForBit) {
+  const auto reference = [](const TransferFunction& tf, float v) {
+    const int id = tf.classify(v);
+    if (id < 0) return std::pair<int, float>{-1, 0.0f};
+    const auto& p = tf.at(id).opacity;
+    if (p.empty()) return std::pair<int, float>{id, 0.0f};
+    if (v <= p.front().x) return std::pair<int, float>{id, p.front().y};
+    if (v >= p.back().x) return std::pair<int, float>{id, p.back().y};
+    std::size_t k = 1;
+    while (!(v < p[k].x)) ++k;
+    const glm::vec2 a = p[k - 1], b = p[k];
+    const double t = (double(v) - a.x) / (double(b.x) - a.x);
+    return std::pair<int, float>{id, static_cast<float>(a.y + t * (double(b.y) - a.y))};
+  };
+  const auto tf_gap = TransferFunction::parse(R"({"classes": [
+      {"name": "a", "range": [0.1, 0.35], "color": [1, 0, 0], "opacity": [[0.1, 0.0], [0.2, 0.5], [0.3, 0.25]]},
+      {"name": "b", "range": [0.5, 0.9], "color": [0, 1, 0], "opacity": [[0.6, 0.1]]},
+      {"name": "c", "range": [0.9, 4000], "color": [0, 0, 1], "opacity": [[1000, 0.0], [3000, 1.0]]}]})",
+                                                        "test");
+  for (const auto& tf : {TransferFunction::sloth_default(), tf_gap}) {
+    std::vector<float> values;
+    for (int c = 0; c < tf.class_count(); ++c) {
+      std::vector<float> edges = {tf.at(c).lo, tf.at(c).hi};
+      for (const auto& q : tf.at(c).opacity) edges.push_back(q.x);
+      for (float e : edges) {
+        float v = e;
+        for (int i = 0; i < 40; ++i) v = std::nextafter(v, -INFINITY);
+        for (int i = 0; i < 80; ++i, v = std::nextafter(v, INFINITY)) values.push_back(v);
+      }
+    }
+    const float lo = tf.at(0).lo, hi = tf.at(tf.class_count() - 1).hi, span = hi - lo;
+    for (int i = -1000; i <= 1001000; ++i) values.push_back(lo + span * float(i) / 1e6f);
+    values.push_back(std::numeric_limits<float>::quiet_NaN());
+    values.push_back(INFINITY);
+    values.push_back(-INFINITY);
+    for (float v : values) {
+      const auto got = tf.lookup(v);
+      const auto want = reference(tf, v);
+      ASSERT_EQ(got.class_id, want.first) << v;
+      ASSERT_EQ(got.opacity, want.second) << v;
+      if (got.class_id >= 0) ASSERT_EQ(got.colour, tf.at(got.class_id).colour);
+    }
+  }
+}

@@ -1,0 +1,78 @@
+// Microbenchmark of the sampler every renderer shares (engine/scene.h): ns
+// per volume sample of a whole exact render of the scale-1 sloth, ortho-z,
+// one-voxel step, at the full level and at z/2, shaded and unshaded, on 1
+// and 2 threads. A sample is a position interpolated and classified
+// (Counters::samples); ns per sample is the render's wall time times the
+// threads over the samples, so it is comparable across thread counts.
+//   build/tests/bench_sampler --benchmark_out=results/bench_sampler.json --benchmark_out_format=json
+#include <benchmark/benchmark.h>
+
+#include <chrono>
+#include <memory>
+#include <vector>
+
+#include <tbb/global_control.h>
+
+#include "datasets/phantom.h"
+#include "datasets/transfer_function.h"
+#include "engine/renderer.h"
+
+using namespace vplane;
+
+namespace {
+
+std::shared_ptr<const datasets::Volume> sloth() {
+  static const auto v = [] {
+    datasets::PhantomOptions po;
+    po.labels = false;
+    return std::make_shared<const datasets::Volume>(datasets::make_phantom(po).volume);
+  }();
+  return v;
+}
+
+void BM_ExactRender(benchmark::State& st) {
+  const int level = static_cast<int>(st.range(0));
+  const bool shaded = st.range(1) != 0;
+  const int threads = static_cast<int>(st.range(2));
+  tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(threads));
+  const auto full = sloth();
+  auto half = std::make_shared<const datasets::Volume>(datasets::compress_pairs(*full, 2));
+  engine::SceneOptions so;
+  so.shading.enabled = shaded;
+  const engine::Scene scene(engine::Camera::ortho_z(full->dims(), full->spacing()),
+                            {{full, 1, "full"}, {half, 2, "z/2"}}, datasets::TransferFunction::sloth_default(), so);
+  engine::SceneState state;
+  state.base = level;
+  auto r = engine::make_renderer(engine::Method::exact, scene, state, {});
+  std::uint64_t samples = 0;
+  double seconds = 0.0;
+  {
+    engine::Counters warm;
+    r->render(warm);
+  }
+  for (auto _ : st) {
+    engine::Counters c;
+    const auto t0 = std::chrono::steady_clock::now();
+    r->render(c);
+    const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
+    st.SetIterationTime(dt);
+    seconds += dt;
+    samples = c.samples;
+  }
+  st.counters["samples"] = double(samples);
+  st.counters["ns/sample"] = samples ? seconds * threads * 1e9 / (double(samples) * double(st.iterations())) : 0.0;
+  st.SetLabel(std::string(level == 0 ? "full" : "z/2") + (shaded ? " shaded" : " unshaded") + " " +
+              std::to_string(threads) + (threads == 1 ? " thread" : " threads"));
+}
+
+void args(benchmark::internal::Benchmark* b) {
+  for (int level : {0, 1})
+    for (int shaded : {1, 0})
+      for (int threads : {1, 2}) b->Args({level, shaded, threads});
+}
+
+}  // namespace
+
+BENCHMARK(BM_ExactRender)->Apply(args)->Unit(benchmark::kMillisecond)->UseManualTime()->Iterations(5)->Repetitions(3)->ReportAggregatesOnly(true);
+
+BENCHMARK_MAIN();
