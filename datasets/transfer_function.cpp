@@ -53,6 +53,13 @@ std::optional<float> finite_float(const json& j) {
   return f;
 }
 
+// The slope of the ramp between two of its points: what ramp_at and the
+// bin table (which keeps it per segment) both multiply by, so that they
+// agree bit for bit.
+double ramp_slope(const glm::vec2& a, const glm::vec2& b) {
+  return (static_cast<double>(b.y) - a.y) / (static_cast<double>(b.x) - a.x);
+}
+
 // Opacity of class `c` at `v`, with the ramp held constant beyond its end
 // points (v need not lie inside the class range).
 float ramp_at(const MaterialClass& c, float v) {
@@ -63,8 +70,7 @@ float ramp_at(const MaterialClass& c, float v) {
   auto it = std::upper_bound(p.begin(), p.end(), v,
                              [](float value, const glm::vec2& q) { return value < q.x; });
   const glm::vec2 b = *it, a = *(it - 1);
-  const double t = (static_cast<double>(v) - a.x) / (static_cast<double>(b.x) - a.x);
-  return static_cast<float>(a.y + t * (static_cast<double>(b.y) - a.y));
+  return static_cast<float>(a.y + (static_cast<double>(v) - a.x) * ramp_slope(a, b));
 }
 
 MaterialClass parse_class(const json& j, std::size_t index, const std::string& where) {
@@ -279,6 +285,7 @@ int TransferFunction::classify(float v) const {
 
 void TransferFunction::build_lut() {
   lut_.clear();
+  segments_.clear();
   if (classes_.empty()) return;
   const double lo = classes_.front().lo, hi = classes_.back().hi;
   if (!(hi > lo) || !std::isfinite(hi - lo)) return;
@@ -296,6 +303,24 @@ void TransferFunction::build_lut() {
     for (const glm::vec2& q : c.opacity) edges.push_back(q.x);
   }
   std::sort(edges.begin(), edges.end());
+  // Segments: per class, the held start, the ramp's pieces, the held end
+  // (a held value is a segment of slope 0).
+  std::vector<std::size_t> first(classes_.size());
+  for (std::size_t c = 0; c < classes_.size(); ++c) {
+    first[c] = segments_.size();
+    const auto& p = classes_[c].opacity;
+    if (p.empty()) {
+      segments_.push_back({0.0, 0.0, 0.0});
+      continue;
+    }
+    segments_.push_back({p.front().x, p.front().y, 0.0});
+    for (std::size_t k = 1; k < p.size(); ++k) segments_.push_back({p[k - 1].x, p[k - 1].y, ramp_slope(p[k - 1], p[k])});
+    segments_.push_back({p.back().x, p.back().y, 0.0});
+  }
+  if (segments_.size() >= (std::size_t{1} << 24)) {
+    segments_.clear();
+    return;  // entries keep 24 bits of segment
+  }
   lut_.assign(bins, lut_ambiguous);
   const double w = (hi - lo) / double(bins);
   for (std::size_t k = 0; k < bins; ++k) {
@@ -304,43 +329,26 @@ void TransferFunction::build_lut() {
     if (e != edges.end() && *e <= r1) continue;
     const auto mid = static_cast<float>(lo + (double(k) + 0.5) * w);
     const int id = classify(mid);
-    std::uint32_t seg = 0;
-    if (id >= 0) {
-      const auto& p = classes_[static_cast<std::size_t>(id)].opacity;
-      if (p.size() >= 0xffff) continue;  // segment numbers need 16 bits
-      if (p.empty() || mid <= p.front().x) seg = 0;
-      else if (mid >= p.back().x) seg = 0xffff;
-      else seg = static_cast<std::uint32_t>(std::upper_bound(p.begin(), p.end(), mid, [](float value, const glm::vec2& q) {
-                                              return value < q.x;
-                                            }) - p.begin());
+    if (id < 0) {
+      lut_[k] = 0;
+      continue;
     }
-    lut_[k] = static_cast<std::uint32_t>(id + 1) | seg << 16;
+    const auto& p = classes_[static_cast<std::size_t>(id)].opacity;
+    std::size_t seg = first[static_cast<std::size_t>(id)];
+    if (!p.empty() && mid > p.front().x)
+      seg += mid >= p.back().x ? p.size()
+                               : static_cast<std::size_t>(std::upper_bound(p.begin(), p.end(), mid,
+                                                                           [](float value, const glm::vec2& q) {
+                                                                             return value < q.x;
+                                                                           }) -
+                                                          p.begin());
+    lut_[k] = static_cast<std::uint32_t>(id + 1) | static_cast<std::uint32_t>(seg) << 8;
   }
+  colours_.clear();
+  for (const MaterialClass& c : classes_) colours_.push_back(c.colour);
 }
 
-TransferFunction::Sample TransferFunction::lookup(float v) const {
-  const double kb = (double(v) - lut_lo_) * lut_scale_;
-  if (kb >= 0.0 && kb < double(lut_.size())) {
-    const std::uint32_t e = lut_[static_cast<std::size_t>(kb)];
-    if (e != lut_ambiguous) {
-      const std::uint32_t id1 = e & 0xffffu;
-      if (id1 == 0) return {-1, 0.0f, glm::vec3(0.0f)};
-      const MaterialClass& c = classes_[id1 - 1];
-      const std::uint32_t seg = e >> 16;
-      const auto& p = c.opacity;
-      float o;
-      if (p.empty()) o = 0.0f;
-      else if (seg == 0) o = p.front().y;
-      else if (seg == 0xffff) o = p.back().y;
-      else {
-        // ramp_at's formula on the segment it would find.
-        const glm::vec2 b = p[seg], a = p[seg - 1];
-        const double t = (static_cast<double>(v) - a.x) / (static_cast<double>(b.x) - a.x);
-        o = static_cast<float>(a.y + t * (static_cast<double>(b.y) - a.y));
-      }
-      return {static_cast<int>(id1) - 1, o, c.colour};
-    }
-  }
+TransferFunction::Sample TransferFunction::lookup_search(float v) const {
   const int id = classify(v);
   if (id < 0) return {-1, 0.0f, glm::vec3(0.0f)};
   const MaterialClass& c = classes_[static_cast<std::size_t>(id)];

@@ -58,7 +58,22 @@ class TransferFunction {
   // comes near answers with its class and ramp segment; the others (and
   // values outside the table) take the binary search. The same answer as
   // classify() and the ramp, bit for bit.
-  Sample lookup(float v) const;
+  Sample lookup(float v) const {
+    const double kb = (double(v) - lut_lo_) * lut_scale_;
+    if (kb >= 0.0 && kb < double(lut_.size())) {
+      const std::uint32_t e = lut_[static_cast<std::size_t>(kb)];
+      if (e != lut_ambiguous) {
+        const std::uint32_t id1 = e & 0xffu;
+        if (id1 == 0) return {-1, 0.0f, glm::vec3(0.0f)};
+        // ramp_at's formula on the segment it would find.
+        const Segment& g = segments_[e >> 8];
+        return {static_cast<int>(id1) - 1, static_cast<float>(g.y + (double(v) - g.x) * g.slope), colours_[id1 - 1]};
+      }
+    } else if (!lut_.empty() && (v < classes_.front().lo || v >= classes_.back().hi)) {
+      return {-1, 0.0f, glm::vec3(0.0f)};  // below or above every class (air, say)
+    }
+    return lookup_search(v);
+  }
 
   double unit_distance() const { return unit_distance_; }
 
@@ -77,12 +92,19 @@ class TransferFunction {
   std::vector<MaterialClass> classes_;  // sorted, disjoint ranges
   std::vector<float> los_;              // classes_[i].lo, for the binary search
   // The bin table: bin k covers [lut_lo_ + k / lut_scale_, ...); an entry
-  // is (class + 1) | segment << 16 (class 0 = no class, segment 0 / 0xffff
-  // = the ramp's held start / end), or ambiguous (take the search).
+  // is (class + 1) | segment << 8 (class 0 = no class), or ambiguous (take
+  // the search). A segment is a piece of a ramp: y + (v - x) slope, the
+  // held ends with slope 0.
   void build_lut();
+  Sample lookup_search(float v) const;  // classify() and the ramp
   static constexpr std::uint32_t lut_ambiguous = 0xffffffffu;
+  struct Segment {
+    double x, y, slope;
+  };
   double lut_lo_ = 0.0, lut_scale_ = 0.0;
   std::vector<std::uint32_t> lut_;
+  std::vector<Segment> segments_;
+  std::vector<glm::vec3> colours_;  // classes_[i].colour
 };
 
 }  // namespace vplane::datasets

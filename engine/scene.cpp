@@ -327,8 +327,11 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   const double last = std::ceil(std::ceil(ray.t1 / step_world_) / f_max) * f_max;
   const std::uint32_t exit_key = static_cast<std::uint32_t>(std::min(last, double(key_limit_)));
   hi = std::min(hi, exit_key);
+  // A pixel without refinements samples its own level all along, at keys
+  // that stay aligned to it.
+  const int own_level = pixel_level(state, x, y);
   while (j < hi) {
-    const Segment seg = segment(state, x, y, j);
+    const Segment seg = refined ? segment(state, x, y, j) : Segment{j, own_level};
     const int f = factor(seg.level);
     const double t = (double(j) + 0.5 * f) * step_world_;
     if (t >= ray.t1) {

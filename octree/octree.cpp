@@ -1,6 +1,7 @@
 #include "octree/octree.h"
 
 #include <algorithm>
+#include <bit>
 #include <chrono>
 #include <cmath>
 #include <stdexcept>
@@ -20,6 +21,7 @@ std::int64_t ceil_div(std::int64_t a, std::int64_t b) { return (a + b - 1) / b; 
 
 Octree::Octree(std::shared_ptr<const datasets::Volume> volume, const datasets::TransferFunction& tf, int leaf)
     : volume_(std::move(volume)), leaf_(leaf) {
+  if (leaf > 0 && (leaf & (leaf - 1)) == 0) leaf_shift_ = std::countr_zero(static_cast<unsigned>(leaf));
   if (!volume_ || volume_->empty()) throw std::invalid_argument("octree: no volume");
   if (leaf < 1 || leaf > 1024) throw std::invalid_argument("octree: the leaf size must be in [1, 1024]");
   const auto t0 = std::chrono::steady_clock::now();
@@ -251,9 +253,11 @@ void Octree::RayCursor::locate(double t, std::int64_t idx[3]) const {
   const auto& d = tree_->volume_->dims();
   const std::int64_t dim[3] = {d.x, d.y, d.z};
   const glm::dvec3& sp = tree_->volume_->spacing();
+  const int shift = tree_->leaf_shift_;
   for (int a = 0; a < 3; ++a) {
     const double u = std::clamp((origin_[a] + dir_[a] * t) / sp[a] - 0.5, 0.0, double(dim[a] - 1));
-    idx[a] = static_cast<std::int64_t>(u) / tree_->leaf_;
+    const auto i = static_cast<std::int64_t>(u);
+    idx[a] = shift >= 0 ? i >> shift : i / tree_->leaf_;
   }
 }
 
@@ -290,8 +294,11 @@ Octree::RayCursor::Span Octree::RayCursor::next(double t) {
   const int top = tree_->levels() - 1;
   std::int64_t idx[3];
   locate(t, idx);
-  // The coarsest empty node holding leaf idx, -1 if none.
+  // The coarsest empty node holding leaf idx, -1 if none. A node's sampled
+  // range holds its children's, so a visible leaf has no empty ancestor:
+  // one look for the common case inside visible matter.
   auto empty_level = [&]() {
+    if (!empty_node(0, idx)) return -1;
     for (int l = top; l >= 0; --l)
       if (empty_node(l, idx)) return l;
     return -1;

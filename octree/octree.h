@@ -131,6 +131,7 @@ class Octree {
 
   std::shared_ptr<const datasets::Volume> volume_;
   int leaf_;
+  int leaf_shift_ = -1;  // log2(leaf_) when a power of two
   int classes_ = 0, words_ = 0;
   std::vector<Level> levels_;
   double build_seconds_ = 0.0;

@@ -320,8 +320,8 @@ TEST(TransferFunction, ShippedSlothFileMatchesTheDefault) {
 // lookup() answers most values from its bin table; it must give classify()
 // and the ramp's value bit for bit, at every class end and ramp point and
 // the floats around them (where a bin's computed index may be off by one),
-// and over a dense sweep. The reference ramp is the formula the README
-// states: linear between points, held beyond the ends.
+// and over a dense sweep. The reference ramp: linear between points as
+// y_a + (v - x_a) (y_b - y_a) / (x_b - x_a) in double, held beyond the ends.
 TEST(TransferFunction, LookupTableAgreesWithTheSearchBitForBit) {
   const auto reference = [](const TransferFunction& tf, float v) {
     const int id = tf.classify(v);
@@ -333,8 +333,8 @@ TEST(TransferFunction, LookupTableAgreesWithTheSearchBitForBit) {
     std::size_t k = 1;
     while (!(v < p[k].x)) ++k;
     const glm::vec2 a = p[k - 1], b = p[k];
-    const double t = (double(v) - a.x) / (double(b.x) - a.x);
-    return std::pair<int, float>{id, static_cast<float>(a.y + t * (double(b.y) - a.y))};
+    const double slope = (double(b.y) - a.y) / (double(b.x) - a.x);
+    return std::pair<int, float>{id, static_cast<float>(a.y + (double(v) - a.x) * slope)};
   };
   const auto tf_gap = TransferFunction::parse(R"({"classes": [
       {"name": "a", "range": [0.1, 0.35], "color": [1, 0, 0], "opacity": [[0.1, 0.0], [0.2, 0.5], [0.3, 0.25]]},
