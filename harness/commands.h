@@ -18,5 +18,6 @@ int cmd_error_time(Args& args);
 int cmd_scaling(Args& args);
 int cmd_progressive(Args& args);
 int cmd_projection(Args& args);
+int cmd_peer(Args& args);
 
 }  // namespace vplane::harness

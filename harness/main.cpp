@@ -38,6 +38,8 @@ const Entry entries[] = {
      vplane::harness::cmd_progressive},
     {"projection", "splatting on the virtual plane: three image sizes from one plane, and Table I",
      vplane::harness::cmd_projection},
+    {"peer", "VTK's CPU ray caster beside exact and vp on the same scene (needs python3-vtk9, xvfb)",
+     vplane::harness::cmd_peer},
     {"stability", "numerical stability report of the virtual plane's tools",
      vplane::harness::cmd_stability},
 };

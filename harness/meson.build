@@ -25,6 +25,7 @@ harness_sources = files(
   'cmd_error_time.cpp',
   'cmd_scaling.cpp',
   'cmd_progressive.cpp',
+  'cmd_peer.cpp',
   'fit.cpp',
   'target.cpp',
   'run_info.cpp',
@@ -32,4 +33,5 @@ harness_sources = files(
 )
 vplane_exe = executable('vplane', harness_sources, build_info_h,
   include_directories : top_inc,
+  cpp_args : ['-DVPLANE_PEER_SCRIPT="' + meson.current_source_dir() / 'peer_vtk.py' + '"'],
   dependencies : [engine_dep, octree_dep, datasets_dep, oiio_dep, ceres_dep, json_dep, threads_dep])

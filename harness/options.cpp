@@ -72,9 +72,18 @@ CameraSpec camera_from(const Args& a) {
   return c;
 }
 
+double parse_termination(const std::string& text, const std::string& where) {
+  if (text == "vtk") return vtk_termination;
+  char* end = nullptr;
+  const double t = std::strtod(text.c_str(), &end);
+  if (text.empty() || *end != '\0' || !std::isfinite(t) || t < 0.0 || t > 0.999999)
+    throw datasets::InputError(where, "--termination must be a number in [0, 0.999999] or vtk, not '" + text + "'");
+  return t;
+}
+
 engine::SceneOptions scene_options_from(const Args& a) {
   engine::SceneOptions o;
-  o.termination = a.get_double("termination", 1e-4, 0.0, 0.999999);
+  if (auto t = a.get("termination")) o.termination = parse_termination(*t, a.command());
   o.step = a.get_double("step", 1.0, 1e-3, 1e3);
   o.brick = static_cast<int>(a.get_int("brick", 8, 0, 1024));
   o.shading.enabled = !a.flag("no-shading");

@@ -18,6 +18,12 @@ std::vector<std::string> scene_option_names();  // camera, size, view, ... step,
 std::vector<std::string> plane_option_names();  // rate, layout, policy, path
 
 CameraSpec camera_from(const Args& args);
+// VTK's fixed-point ray caster stops a ray when its remaining opacity, in
+// 15-bit fixed point (1 = 0x7fff), falls below 0xff: transmittance below
+// 255 / 32767 (about 0.00778). `--termination vtk` means this threshold.
+inline constexpr double vtk_termination = 255.0 / 32767.0;
+// --termination: "vtk" or a number in [0, 0.999999] (0 = never stop).
+double parse_termination(const std::string& text, const std::string& where);
 engine::SceneOptions scene_options_from(const Args& args);  // also reads the no-shading flag
 engine::PlaneConfig plane_config_from(const Args& args);
 

@@ -12,11 +12,19 @@ VPLANE_PACKAGES=(
   python3-matplotlib python3-numpy
 )
 
+# What `harness/run peer` alone needs (VTK's CPU ray caster and a virtual X
+# server for its window): about 20 MB of downloads with MPI and Qt libraries
+# behind them, so they are not in VPLANE_PACKAGES and tests/run does not pay
+# for them on a fresh machine.
+VPLANE_PEER_PACKAGES=(python3-vtk9 xvfb)
+
 vplane_root() { cd "$(dirname "${BASH_SOURCE[0]}")/.." && pwd; }
 
+# vplane_install_packages [PACKAGE...]: the listed ones (default VPLANE_PACKAGES).
 vplane_install_packages() {
-  local missing=()
-  for p in "${VPLANE_PACKAGES[@]}"; do
+  local missing=() wanted=("$@")
+  [ ${#wanted[@]} -eq 0 ] && wanted=("${VPLANE_PACKAGES[@]}")
+  for p in "${wanted[@]}"; do
     dpkg-query -W -f='${Status}' "$p" 2>/dev/null | grep -q "install ok installed" || missing+=("$p")
   done
   [ ${#missing[@]} -eq 0 ] && return 0

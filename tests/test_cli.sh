@@ -454,5 +454,42 @@ bad "progressive out parent missing" "no/dir" progressive sloth.vdb --out no/dir
 bad "progressive out is a file" "afile" progressive sloth.vdb --out afile
 rm -f afile
 
+# ---- --termination vtk (every command) and peer ---------------------------------
+ok "render termination vtk" render sloth.vdb --termination vtk --out tv.png &&
+  expect_stdout "render termination vtk" "T < 0.00778"
+rm -f tv.png
+bad "render termination word" "--termination" render sloth.vdb --termination vtx --out tv.png
+bad "render termination 1" "--termination" render sloth.vdb --termination 1 --out tv.png
+bad "peer unknown option" "--bogus" peer --bogus 1 --out pr
+bad "peer bad termination" "--termination" peer --termination -1 --out pr
+bad "peer termination word" "--termination" peer --termination vtkk --out pr
+bad "peer runs 0" "--runs" peer --runs 0 --out pr
+bad "peer unknown method" "bogus" peer --methods exact,bogus --out pr
+bad "peer without exact" "exact" peer --methods vp --out pr
+bad "peer scale with file" "--scale" peer sloth.vdb --scale 2 --out pr
+bad "peer tf without file" "--tf" peer --tf x.json --out pr
+bad "peer missing volume" "nothere.vdb" peer nothere.vdb --out pr
+bad "peer out parent missing" "no/dir" peer --out no/dir/pr
+bad "peer no python" "/nonexistent/python3" peer sheet.raw --python /nonexistent/python3 --out pr
+# A tiny run beside VTK when it is installed: the sloth averaged down to
+# 32x50x32, one run; every row present, and VTK's image within 0.08 rmse of
+# our exact one (measured 0.064 for the first image at this size; 0.035 at
+# full size).
+if command -v xvfb-run >/dev/null 2>&1 && /usr/bin/python3 -c "import vtk" >/dev/null 2>&1; then
+  "$vplane" compress --axis x sloth.vdb --out p1.vdb >/dev/null && "$vplane" compress --axis y p1.vdb --out p2.vdb >/dev/null &&
+    "$vplane" compress --axis z p2.vdb --out p3.vdb >/dev/null && "$vplane" compress --axis x p3.vdb --out p4.vdb >/dev/null &&
+    "$vplane" compress --axis y p4.vdb --out p5.vdb >/dev/null && "$vplane" compress --axis z p5.vdb --out tiny.vdb >/dev/null ||
+    fail "peer: cannot make the small volume"
+  if ok "peer tiny" peer tiny.vdb --runs 1 --warmup 0 --out pr; then
+    awk -F, '!/^#/ && $1 != "termination" { n++; if ($4 == "vtk") { v++; if ($10 == "" || $10 > 0.08) bad_rmse++ } }
+      END { exit !(n == 34 && v == 10 && bad_rmse == 0) }' pr/peer.csv &&
+      [ -f pr/peer.md ] && [ -f pr/tiny-tvtk-initial.png ] && [ -f pr/tiny-t0.0001-intensification.png ] &&
+      passed=$((passed + 1)) || fail "peer tiny: rows or rmse: $(grep -v '^#' pr/peer.csv | head -30)"
+  fi
+  rm -rf pr p1.vdb p2.vdb p3.vdb p4.vdb p5.vdb tiny.vdb
+else
+  echo "SKIP: python3-vtk9 or xvfb not installed; the peer run beside VTK not checked (harness/run peer installs them)"
+fi
+
 echo "$passed passed, $failures failed"
 [ "$failures" -eq 0 ]
