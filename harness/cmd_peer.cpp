@@ -420,7 +420,19 @@ int cmd_peer(Args& args) {
   }
   if (!fs::is_regular_file(script)) throw datasets::InputError(script, "the VTK worker script is not there");
 
-  // The volume and transfer function (bad files fail here, before VTK).
+  // VTK: present, or one line saying what is missing; after the options
+  // and the volume file's existence, so that those fail without VTK.
+  if (!file.empty()) {
+    std::error_code ec;
+    if (!fs::exists(file, ec)) throw datasets::InputError(file, "no such file");
+    datasets::precheck_volume(file);
+  }
+  if (!on_path("xvfb-run"))
+    throw datasets::InputError(cmd, "xvfb-run is not installed (Debian xvfb; harness/run peer installs it)");
+  if (!runs_ok({python, "-c", "import vtk, numpy"}))
+    throw datasets::InputError(cmd, python + " cannot import vtk and numpy (Debian python3-vtk9; harness/run peer installs it)");
+
+  // The volume and transfer function.
   std::shared_ptr<const datasets::Volume> vol;
   std::string volume_name, tag;
   datasets::TransferFunction tf = datasets::TransferFunction::sloth_default();
@@ -436,7 +448,6 @@ int cmd_peer(Args& args) {
     tag = "sloth" + (scale != 1 ? std::to_string(scale) : std::string());
   } else {
     if (auto t = args.get("tf")) tf = datasets::TransferFunction::load(*t);
-    std::fprintf(stderr, "peer: reading %s\n", file.c_str());
     vol = std::make_shared<const datasets::Volume>(datasets::read_volume(file, {}, args.get_or("grid", "density")));
     volume_name = file;
     tag = fs::path(file).stem().string();
@@ -496,11 +507,6 @@ int cmd_peer(Args& args) {
   const int w = scene0.width(), h = scene0.height();
   const double voxel = scene0.camera().voxel();
 
-  // VTK: present, or one line saying what is missing.
-  if (!on_path("xvfb-run"))
-    throw datasets::InputError(cmd, "xvfb-run is not installed (Debian xvfb; harness/run peer installs it)");
-  if (!runs_ok({python, "-c", "import vtk, numpy"}))
-    throw datasets::InputError(cmd, python + " cannot import vtk and numpy (Debian python3-vtk9; harness/run peer installs it)");
 
   ::signal(SIGPIPE, SIG_IGN);
   tbb::global_control limit(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(threads));
