@@ -297,6 +297,11 @@ std::vector<glm::vec4> side_by_side(const Rgb8& ours, const Rgb8& vtk, int w, in
 
 // ---- The run ---------------------------------------------------------------
 
+// Before every timed call, either side's: a short untimed pause, so that the
+// other side's worker threads, which spin for a while after their work (TBB's
+// do), do not compete with it for the two cores.
+void settle() { ::usleep(20000); }
+
 struct Row {
   std::string termination;  // "1e-4", "vtk"
   double t_stop = 0.0;
@@ -546,6 +551,7 @@ int cmd_peer(Args& args) {
   int vtk_images = 0;
   // VTK renders; the image of the last timed run is read back.
   auto vtk_render = [&](const json& tf_json, bool cold, bool keep, Rgb8* image) {
+    settle();
     json req{{"cmd", "render"}, {"cold", cold}, {"tf", tf_json}};
     std::string png;
     if (keep) {
@@ -608,6 +614,7 @@ int cmd_peer(Args& args) {
         for (std::size_t m = 0; m < nm && !interrupted(); ++m) {
           auto r = engine::make_renderer(methods[m], scene, st.s.state, ro);
           engine::Counters cn;
+          settle();
           const auto t0 = clock_type::now();
           r->render(cn);
           const double s = since(t0);
@@ -635,6 +642,7 @@ int cmd_peer(Args& args) {
         if (i >= 0) v.seconds.push_back(t);
         for (std::size_t m = 0; m < nm && !interrupted(); ++m) {
           engine::Counters cn;
+          settle();
           const auto t0 = clock_type::now();
           current[m]->render(cn);
           const double s = since(t0);
@@ -671,6 +679,7 @@ int cmd_peer(Args& args) {
           for (int scope = 0; scope < 2; ++scope) {
             auto r = (scope == 0 ? everywhere : region)[m]->clone();
             engine::Counters cn;
+            settle();
             const auto t0 = clock_type::now();
             r->edit(scope == 0 ? st.everywhere[k] : st.region[k], cn);
             const double s = since(t0);
@@ -724,7 +733,8 @@ int cmd_peer(Args& args) {
                           "; VTK with a white headlight)"
                     : std::string("unshaded"))
      << ", " << threads << " threads for both. Each number is the median of " << runs << " runs after " << warmup
-     << " warm-up, VTK and our methods interleaved run by run; VTK's time is that of `Render()` in the worker (with "
+     << " warm-up, VTK and our methods interleaved run by run, each timed call after a 20 ms pause (so that "
+        "the other side's idle threads are not spinning); VTK's time is that of `Render()` in the worker (with "
      << "setting its transfer function when it changes), ours that of the renderer's call. Made by `harness/run peer"
      << (file.empty() ? (scale != 1 ? " --scale " + std::to_string(scale) : std::string()) : " --volume " + file)
      << " --runs " << runs << "`.\n\n"
