@@ -28,10 +28,5 @@ glm::dvec4 composite(std::span<const Sample> samples) {
   return c.rgba();
 }
 
-glm::dvec4 composite(std::span<const Sample> samples, std::span<const double> terms) {
-  ExactCompositor c;
-  for (std::size_t i = 0; i < samples.size(); ++i) c.add(samples[i], terms[i]);
-  return c.rgba();
-}
 
 }  // namespace vplane::engine

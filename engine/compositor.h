@@ -63,7 +63,5 @@ class ExactCompositor {
 
 // Composite of a whole sequence, front to back.
 glm::dvec4 composite(std::span<const Sample> samples);
-// The same with each sample's log1p(-opacity) given (terms[i] for samples[i]).
-glm::dvec4 composite(std::span<const Sample> samples, std::span<const double> terms);
 
 }  // namespace vplane::engine

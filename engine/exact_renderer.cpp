@@ -43,16 +43,13 @@ class ExactRenderer final : public Renderer {
   std::unique_ptr<Renderer> clone() const override { return std::make_unique<ExactRenderer>(*this); }
 
  private:
-  // The walk hands out each sample's log1p(-O) with it, which the
-  // compositor would otherwise compute again.
+  // Samples go straight into the compositor, with the log1p(-O) the walk
+  // computes anyway.
   void render_pixel(int x, int y, Counters& c) {
-    thread_local std::vector<Sample> s;
-    thread_local std::vector<double> terms;
-    s.clear();
-    terms.clear();
-    scene_.walk_to(state_, x, y, 0, 0.0, scene_.stop_log_t(), s, c, &terms);
+    ExactCompositor comp;
+    scene_.walk_composite(state_, x, y, comp, c);
     ++c.pixels;
-    image_[static_cast<std::size_t>(y) * scene_.width() + x] = glm::vec4(composite(s, terms));
+    image_[static_cast<std::size_t>(y) * scene_.width() + x] = glm::vec4(comp.rgba());
   }
 
   std::vector<glm::vec4> image_;

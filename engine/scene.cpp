@@ -288,7 +288,7 @@ bool Scene::sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, 
     // Blinn-Phong with a headlight: light, view and half vector all lie
     // along the ray, two-sided.
     if (len > 1e-6 && std::isfinite(len)) {
-      const float ndl = static_cast<float>(std::abs(glm::dot(g / len, dir)));
+      const float ndl = static_cast<float>(std::min(1.0, std::abs(glm::dot(g, dir)) / len));
       col = col * (sh.ambient + sh.diffuse * ndl) + glm::vec3(sh.specular * specular_power(ndl, sh.shininess));
     } else {
       col = col * (sh.ambient + sh.diffuse);
@@ -299,15 +299,38 @@ bool Scene::sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, 
   return true;
 }
 
-RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
-                    double stop, Keep keep, std::vector<Sample>& out, Counters& counters,
-                    std::vector<double>* terms) const {
-  auto zero = [&](std::uint32_t key) {
+namespace {
+
+// Where a march's samples go: a list (with their log1p terms if asked), or
+// straight into an exact compositor (the exact renderer: no list, no
+// second pass).
+struct ListSink {
+  std::vector<Sample>& out;
+  std::vector<double>* terms;
+  void add(const Sample& s, double term) {
+    out.push_back(s);
+    if (terms) terms->push_back(term);
+  }
+  void zero(std::uint32_t key) {
     Sample z;
     z.class_id = no_class;
     z.id = key;
     out.push_back(z);
-  };
+  }
+};
+
+struct CompositeSink {
+  ExactCompositor& c;
+  void add(const Sample& s, double term) { c.add(s, term); }
+  void zero(std::uint32_t) {}
+};
+
+}  // namespace
+
+template <class Sink>
+RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
+                    double stop, Keep keep, Sink& sink, Counters& counters) const {
+  auto zero = [&](std::uint32_t key) { sink.zero(key); };
   const Ray ray = camera_.ray(x, y);
   if (!ray.hits()) return {from, false};
   bool refined = false;
@@ -386,10 +409,9 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
       visible = s.opacity > 0.0;
     }
     if (visible) {
-      out.push_back(s);
       ++counters.composited;
       const double term = std::log1p(-s.opacity);
-      if (terms) terms->push_back(term);
+      sink.add(s, term);
       log_t += term;
       if (log_t < stop) {
         ++counters.terminated;
@@ -405,17 +427,25 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
 
 RayEnd Scene::walk(const SceneState& state, int x, int y, std::uint32_t from, double log_t, std::vector<Sample>& out,
                    Counters& counters, Keep keep) const {
-  return march(state, x, y, from, UINT32_MAX, log_t, stop_, keep, out, counters);
+  ListSink sink{out, nullptr};
+  return march(state, x, y, from, UINT32_MAX, log_t, stop_, keep, sink, counters);
 }
 
 RayEnd Scene::walk_to(const SceneState& state, int x, int y, std::uint32_t from, double log_t, double stop_log_t,
                       std::vector<Sample>& out, Counters& counters, std::vector<double>* terms) const {
-  return march(state, x, y, from, UINT32_MAX, log_t, stop_log_t, Keep::visible, out, counters, terms);
+  ListSink sink{out, terms};
+  return march(state, x, y, from, UINT32_MAX, log_t, stop_log_t, Keep::visible, sink, counters);
 }
 
 void Scene::walk_range(const SceneState& state, int x, int y, std::uint32_t lo, std::uint32_t hi,
                        std::vector<Sample>& out, Counters& counters, Keep keep) const {
-  march(state, x, y, lo, hi, 0.0, -std::numeric_limits<double>::infinity(), keep, out, counters);
+  ListSink sink{out, nullptr};
+  march(state, x, y, lo, hi, 0.0, -std::numeric_limits<double>::infinity(), keep, sink, counters);
+}
+
+RayEnd Scene::walk_composite(const SceneState& state, int x, int y, ExactCompositor& c, Counters& counters) const {
+  CompositeSink sink{c};
+  return march(state, x, y, 0, UINT32_MAX, c.log_transmittance(), stop_, Keep::visible, sink, counters);
 }
 
 }  // namespace vplane::engine

@@ -26,6 +26,7 @@
 #include "datasets/transfer_function.h"
 #include "datasets/volume.h"
 #include "engine/camera.h"
+#include "engine/compositor.h"
 #include "engine/gradient_bricks.h"
 #include "engine/sample.h"
 #include "octree/octree.h"
@@ -206,6 +207,9 @@ class Scene {
   // walk sums anyway), so that the virtual plane need not compute it again.
   RayEnd walk_to(const SceneState& state, int x, int y, std::uint32_t from, double log_t, double stop_log_t,
                  std::vector<Sample>& out, Counters& counters, std::vector<double>* terms = nullptr) const;
+  // walk() from the ray's start, each sample added to `c` as it is taken
+  // (the same image as compositing walk()'s list, bit for bit; no list).
+  RayEnd walk_composite(const SceneState& state, int x, int y, ExactCompositor& c, Counters& counters) const;
   // The samples of the segments with keys in [lo, hi), no termination.
   void walk_range(const SceneState& state, int x, int y, std::uint32_t lo, std::uint32_t hi,
                   std::vector<Sample>& out, Counters& counters, Keep keep = Keep::visible) const;
@@ -240,9 +244,9 @@ class Scene {
   // Walks segments of keys [from, hi) front to back, stopping after the
   // sample that brings log_t below `stop` (-inf: no early stop). The shared
   // body of walk, walk_to and walk_range.
+  template <class Sink>
   RayEnd march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
-               double stop, Keep keep, std::vector<Sample>& out, Counters& counters,
-               std::vector<double>* terms = nullptr) const;
+               double stop, Keep keep, Sink& sink, Counters& counters) const;
   // ratio > 0: the opacity corrected for that spacing ratio; 0: as the
   // transfer function gives it.
   bool sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s, double ratio) const;

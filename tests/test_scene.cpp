@@ -222,6 +222,38 @@ TEST(Scene, GradientBricksChangeNoSampleBeyondRounding) {
   EXPECT_EQ(ca.samples, cb.samples);
 }
 
+// walk_composite (the exact renderer's path: samples straight into the
+// compositor with the walk's log1p terms) gives composite(walk()) bit for
+// bit, with the same counters, with edits and at two levels.
+TEST(Scene, WalkCompositeEqualsCompositingTheWalk) {
+  auto full = random_body(7, {24, 20, 64});
+  auto half = std::make_shared<datasets::Volume>(datasets::compress_pairs(*full, 2));
+  const engine::Scene s(engine::Camera::ortho_z(full->dims(), full->spacing()), {{full, 1, "full"}, {half, 2, "z/2"}},
+                        datasets::TransferFunction::sloth_default(), {});
+  for (int base : {0, 1}) {
+    engine::SceneState st;
+    st.base = base;
+    engine::OpacityEdit e;
+    e.region = {3, 2, 15, 12, nullptr};
+    e.factor = 2.5;
+    st.edits.push_back(e);
+    engine::Counters ca, cb;
+    for (int y = 0; y < s.height(); ++y)
+      for (int x = 0; x < s.width(); ++x) {
+        std::vector<engine::Sample> list;
+        const auto ea = s.walk(st, x, y, 0, 0.0, list, ca);
+        engine::ExactCompositor c;
+        const auto eb = s.walk_composite(st, x, y, c, cb);
+        ASSERT_EQ(engine::composite(list), c.rgba()) << x << "," << y;
+        ASSERT_EQ(ea.next, eb.next);
+        ASSERT_EQ(ea.terminated, eb.terminated);
+      }
+    EXPECT_EQ(ca.samples, cb.samples);
+    EXPECT_EQ(ca.composited, cb.composited);
+    EXPECT_EQ(ca.terminated, cb.terminated);
+  }
+}
+
 TEST(Scene, LevelsShareDepthKeysAndRefinementSwitchesSegments) {
   auto full = random_body(3, {8, 8, 32});
   auto coarse = std::make_shared<datasets::Volume>(datasets::compress_pairs(*full, 2));
