@@ -33,6 +33,22 @@ glog_dep  = dependency('libglog')
 ceres_lib = cxx.find_library('ceres')
 ceres_dep = declare_dependency(dependencies : [ceres_lib, eigen_dep, glog_dep])
 threads_dep = dependency('threads')
+# nifticlib (libnifti2-dev) ships a CMake config only, and its headers in
+# /usr/include/nifti include each other by bare name (<znzlib.h>); teem
+# (libteem-dev) has neither pkg-config nor a config Meson can use.
+nifti_lib = cxx.find_library('nifti2')
+znz_lib   = cxx.find_library('znz')
+nifti_inc = '/usr/include/nifti'
+if not cxx.has_header('nifti2_io.h', args : ['-I' + nifti_inc])
+  error('nifti2_io.h not found in ' + nifti_inc + ' (Debian package libnifti2-dev)')
+endif
+nifti_dep = declare_dependency(dependencies : [nifti_lib, znz_lib],
+  compile_args : ['-isystem', nifti_inc])
+teem_lib  = cxx.find_library('teem')
+if not cxx.has_header('teem/nrrd.h')
+  error('teem/nrrd.h not found (Debian package libteem-dev)')
+endif
+teem_dep  = declare_dependency(dependencies : [teem_lib])
 
 gtest_dep = dependency('gtest', main : true, required : get_option('tests'))
 bench_dep = dependency('benchmark', required : get_option('bench'))
@@ -68,4 +84,6 @@ summary({
   'Ceres' : ceres_lib.found(),
   'fuzz targets' : get_option('fuzz').enabled(),
   'TBB' : tbb_dep.version(),
+  'nifticlib' : nifti_lib.found(),
+  'teem' : teem_lib.found(),
 }, section : 'vplane')

@@ -1,4 +1,5 @@
-// Volume files: OpenVDB grids and raw voxels with a JSON sidecar. Readers
+// Volume files: OpenVDB grids and raw voxels with a JSON sidecar (read and
+// written), NIfTI through nifticlib and NRRD through teem (read). Readers
 // treat every file as untrusted input (sizes, types, values are checked and
 // reported as InputError naming the file); writers go through AtomicFile.
 #include "datasets/volume_io.h"
@@ -9,12 +10,16 @@
 #include <cctype>
 #include <cerrno>
 #include <cmath>
+#include <cstdlib>
 #include <cstring>
 #include <filesystem>
 #include <fstream>
 #include <limits>
+#include <memory>
 #include <mutex>
+#include <optional>
 #include <sstream>
+#include <utility>
 
 #include <nlohmann/json.hpp>
 #include <openvdb/openvdb.h>
@@ -22,6 +27,12 @@
 #include <openvdb/io/Stream.h>
 #include <openvdb/tools/Dense.h>
 
+// nifticlib (Debian libnifti2-dev): its NIfTI-2 API reads NIfTI-1 and
+// NIfTI-2 headers; znzlib is its zlib wrapper for .nii.gz. teem
+// (libteem-dev): nrrd.h, errors through biff.
+#include <nifti2_io.h>
+#include <teem/biff.h>
+#include <teem/nrrd.h>
 
 #include "datasets/atomic_file.h"
 #include "datasets/error.h"
@@ -650,23 +661,609 @@ void write_raw(const std::string& path, const LabelVolume& labels, const std::st
                  });
 }
 
+// ---- Scalar voxels of NIfTI and NRRD files -------------------------------------
+
+namespace {
+
+// The voxel types the NIfTI and NRRD readers convert to float.
+enum class ScalarType { u8, i8, u16, i16, u32, i32, f32, f64 };
+
+constexpr const char* scalar_type_list = "u8, i8, u16, i16, u32, i32, f32, f64";
+
+std::string scalar_type_name(ScalarType t) {
+  switch (t) {
+    case ScalarType::u8: return "u8";
+    case ScalarType::i8: return "i8";
+    case ScalarType::u16: return "u16";
+    case ScalarType::i16: return "i16";
+    case ScalarType::u32: return "u32";
+    case ScalarType::i32: return "i32";
+    case ScalarType::f32: return "f32";
+    case ScalarType::f64: return "f64";
+  }
+  return "?";
+}
+
+std::size_t scalar_type_size(ScalarType t) {
+  switch (t) {
+    case ScalarType::u8:
+    case ScalarType::i8: return 1;
+    case ScalarType::u16:
+    case ScalarType::i16: return 2;
+    case ScalarType::u32:
+    case ScalarType::i32:
+    case ScalarType::f32: return 4;
+    case ScalarType::f64: return 8;
+  }
+  return 0;
+}
+
+// Doubles beyond float's range become +-Inf (a plain conversion would be
+// undefined), so that the --nonfinite policy sees them.
+float to_float(double d) {
+  constexpr double top = std::numeric_limits<float>::max();
+  if (d > top) return std::numeric_limits<float>::infinity();
+  if (d < -top) return -std::numeric_limits<float>::infinity();
+  return static_cast<float>(d);
+}
+
+template <class T>
+void convert_as(const unsigned char* in, std::size_t n, float* out, bool scale, double slope,
+                double inter) {
+  for (std::size_t i = 0; i < n; ++i) {
+    T v;
+    std::memcpy(&v, in + i * sizeof(T), sizeof(T));
+    const double d = static_cast<double>(v);
+    out[i] = to_float(scale ? d * slope + inter : d);
+  }
+}
+
+// n voxels of type t in native byte order -> float (value * slope + inter
+// when `scale`).
+void convert_voxels(ScalarType t, const unsigned char* in, std::size_t n, float* out,
+                    bool scale = false, double slope = 1, double inter = 0) {
+  switch (t) {
+    case ScalarType::u8: convert_as<std::uint8_t>(in, n, out, scale, slope, inter); return;
+    case ScalarType::i8: convert_as<std::int8_t>(in, n, out, scale, slope, inter); return;
+    case ScalarType::u16: convert_as<std::uint16_t>(in, n, out, scale, slope, inter); return;
+    case ScalarType::i16: convert_as<std::int16_t>(in, n, out, scale, slope, inter); return;
+    case ScalarType::u32: convert_as<std::uint32_t>(in, n, out, scale, slope, inter); return;
+    case ScalarType::i32: convert_as<std::int32_t>(in, n, out, scale, slope, inter); return;
+    case ScalarType::f32: convert_as<float>(in, n, out, scale, slope, inter); return;
+    case ScalarType::f64: convert_as<double>(in, n, out, scale, slope, inter); return;
+  }
+}
+
+std::optional<ScalarType> scalar_type_from_name(const std::string& name) {
+  for (ScalarType t : {ScalarType::u8, ScalarType::i8, ScalarType::u16, ScalarType::i16,
+                       ScalarType::u32, ScalarType::i32, ScalarType::f32, ScalarType::f64})
+    if (scalar_type_name(t) == name) return t;
+  return std::nullopt;
+}
+
+std::string number(double v) {
+  std::ostringstream s;
+  s << v;
+  return s.str();
+}
+
+// Text that came out of a file or a library, made fit for one error line.
+std::string one_line(std::string s, std::size_t max = 200) {
+  for (char& c : s)
+    if (static_cast<unsigned char>(c) < 0x20 || c == 0x7f) c = '?';
+  if (s.size() > max) s = s.substr(0, max - 3) + "...";
+  return s;
+}
+
+}  // namespace
+
+// ---- NIfTI ---------------------------------------------------------------------
+
+namespace {
+
+// nifticlib prints its complaints to stderr unless told not to; a few it
+// prints at any debug level (a short data read, bad dims in the header
+// conversion), so every such case is checked here before nifticlib sees it,
+// and the data are read through znzlib rather than nifti_image_load.
+void init_nifti() {
+  static std::once_flag once;
+  std::call_once(once, [] { nifti_set_debug_level(0); });
+}
+
+bool is_gz(const std::string& path) { return ends_with(lower(path), ".gz"); }
+
+struct ZnzClose {
+  void operator()(znzptr* f) const {
+    if (f) Xznzclose(&f);
+  }
+};
+using Znz = std::unique_ptr<znzptr, ZnzClose>;
+
+Znz open_znz(const std::string& path, bool gz) {
+  znzFile f = znzopen(path.c_str(), "rb", gz ? 1 : 0);
+  if (znz_isnull(f)) throw InputError(path, std::string("cannot read: ") + std::strerror(errno));
+  return Znz(f);
+}
+
+// znzread returns a gzread error (-1) divided by the size as a size_t;
+// this gives 0 for it instead.
+std::size_t znz_read(void* buf, std::size_t bytes, znzptr* f) {
+  const std::size_t got = znzread(buf, 1, bytes, f);
+  return got > bytes ? 0 : got;
+}
+
+std::optional<ScalarType> nifti_scalar_type(int datatype) {
+  switch (datatype) {
+    case DT_UINT8: return ScalarType::u8;
+    case DT_INT8: return ScalarType::i8;
+    case DT_UINT16: return ScalarType::u16;
+    case DT_INT16: return ScalarType::i16;
+    case DT_UINT32: return ScalarType::u32;
+    case DT_INT32: return ScalarType::i32;
+    case DT_FLOAT32: return ScalarType::f32;
+    case DT_FLOAT64: return ScalarType::f64;
+    default: return std::nullopt;
+  }
+}
+
+struct NimFree {
+  void operator()(nifti_image* nim) const { nifti_image_free(nim); }
+};
+using NimPtr = std::unique_ptr<nifti_image, NimFree>;
+
+// The header fields vplane checks, the same for NIfTI-1 and NIfTI-2.
+struct NiftiFields {
+  int version = 1;
+  std::array<std::int64_t, 8> dim{};
+  std::array<double, 8> pixdim{};
+  int datatype = 0;
+  double vox_offset = 0;
+  double slope = 0, inter = 0;
+  std::string magic;  // the first three bytes
+};
+
+std::string orientation_of(const nifti_image& nim) {
+  const bool s = nim.sform_code > 0, q = nim.qform_code > 0;
+  if (!s && !q) return "none (no qform or sform)";
+  const nifti_dmat44& m = s ? nim.sto_xyz : nim.qto_xyz;
+  for (const auto& row : m.m)
+    for (double x : row)
+      if (!std::isfinite(x)) return std::string(s ? "sform" : "qform") + " not finite";
+  int i = 0, j = 0, k = 0;
+  nifti_dmat44_to_orientation(m, &i, &j, &k);
+  return std::string(s ? "sform" : "qform") + " i " + nifti_orientation_string(i) + ", j " +
+         nifti_orientation_string(j) + ", k " + nifti_orientation_string(k);
+}
+
+// Reads and checks the header; also returns nifticlib's nifti_image (without
+// data) for the byte order.
+std::pair<NiftiHeader, NimPtr> nifti_header_checked(const std::string& path) {
+  init_nifti();
+  check_readable(path);
+  const bool gz = is_gz(path);
+
+  // The size field first: it tells a NIfTI-1 (348) from a NIfTI-2 (540)
+  // header in either byte order, and a short file from a foreign one.
+  {
+    std::array<unsigned char, 540> buf{};
+    Znz f = open_znz(path, gz);
+    const std::size_t got = znz_read(buf.data(), buf.size(), f.get());
+    if (got == 0)
+      throw InputError(path, gz ? "empty, or not a gzip-compressed NIfTI file" : "empty file");
+    if (got < 4)
+      throw InputError(path, "truncated: " + plural(got, "byte") + ", too short for a NIfTI header");
+    const std::uint32_t le = buf[0] | (buf[1] << 8) | (buf[2] << 16) | (std::uint32_t{buf[3]} << 24);
+    const std::uint32_t be = buf[3] | (buf[2] << 8) | (buf[1] << 16) | (std::uint32_t{buf[0]} << 24);
+    const std::size_t need = (le == 348 || be == 348) ? 348 : (le == 540 || be == 540) ? 540 : 0;
+    if (need == 0)
+      throw InputError(path, "not a NIfTI file (header size field " + std::to_string(le) +
+                                 ", expected 348 for NIfTI-1 or 540 for NIfTI-2)");
+    if (got < need)
+      throw InputError(path, "truncated header: " + std::to_string(got) + " of " +
+                                 std::to_string(need) + " bytes");
+  }
+
+  NiftiFields h;
+  {
+    int nver = 0;
+    void* raw = nifti_read_header(path.c_str(), &nver, /*check=*/0);
+    if (!raw) throw InputError(path, "nifticlib cannot read the NIfTI header");
+    std::unique_ptr<void, decltype(&std::free)> owner(raw, &std::free);
+    // nifti_read_header leaves the fields in the file's byte order when not
+    // asked to check them (the checks here say more than its refusal).
+    if (nver == 2) {
+      auto* n = static_cast<nifti_2_header*>(raw);
+      if (n->sizeof_hdr != 540) nifti_swap_as_nifti2(n);
+      h.version = 2;
+      for (int i = 0; i < 8; ++i) h.dim[i] = n->dim[i], h.pixdim[i] = n->pixdim[i];
+      h.datatype = n->datatype;
+      h.vox_offset = static_cast<double>(n->vox_offset);
+      h.slope = n->scl_slope;
+      h.inter = n->scl_inter;
+      h.magic.assign(n->magic, 3);
+    } else if (nver == 1 || nver == 0) {  // 0: no NIfTI magic (ANALYZE 7.5)
+      auto* n = static_cast<nifti_1_header*>(raw);
+      if (n->sizeof_hdr != 348) nifti_swap_as_nifti1(n);
+      h.version = 1;
+      for (int i = 0; i < 8; ++i) h.dim[i] = n->dim[i], h.pixdim[i] = n->pixdim[i];
+      h.datatype = n->datatype;
+      h.vox_offset = n->vox_offset;
+      h.slope = n->scl_slope;
+      h.inter = n->scl_inter;
+      h.magic.assign(n->magic, 3);
+    } else {
+      throw InputError(path, "nifticlib cannot read the NIfTI header");
+    }
+  }
+
+  const std::string single = h.version == 1 ? "n+1" : "n+2", pair = h.version == 1 ? "ni1" : "ni2";
+  if (h.magic == pair)
+    throw InputError(path, "header of a .hdr/.img pair (magic " + pair +
+                               "); vplane reads single-file NIfTI (.nii, .nii.gz)");
+  if (h.magic != single)
+    throw InputError(path, "no NIfTI-" + std::to_string(h.version) + " magic (expected '" + single +
+                               "', got '" + one_line(h.magic) + "'); ANALYZE 7.5 files are not read");
+  const std::int64_t ndim = h.dim[0];
+  if (ndim < 1 || ndim > 7)
+    throw InputError(path, "dim[0] is " + std::to_string(ndim) + "; NIfTI allows 1 to 7 dimensions");
+  for (int i = 1; i <= ndim; ++i)
+    if (h.dim[i] < 1)
+      throw InputError(path, "dim[" + std::to_string(i) + "] is " + std::to_string(h.dim[i]) +
+                                 "; sizes must be positive");
+  NiftiHeader out;
+  out.version = h.version;
+  out.dims = Dims{h.dim[1], ndim >= 2 ? h.dim[2] : 1, ndim >= 3 ? h.dim[3] : 1};
+  check_dims(path, out.dims, "dims");
+  for (int i = 4; i <= ndim; ++i)
+    if (__builtin_mul_overflow(out.volumes, h.dim[i], &out.volumes))
+      out.volumes = std::numeric_limits<std::int64_t>::max();
+
+  const auto type = nifti_scalar_type(h.datatype);
+  if (!type)
+    throw InputError(path, std::string("datatype ") + nifti_datatype_string(h.datatype) + " (" +
+                               std::to_string(h.datatype) + ") is not supported; vplane reads " +
+                               scalar_type_list);
+  out.type = scalar_type_name(*type);
+
+  for (int a = 0; a < 3; ++a) {
+    const double p = h.pixdim[a + 1];
+    if (a + 1 <= ndim) {
+      if (!std::isfinite(p) || p == 0)
+        throw InputError(path, "pixdim[" + std::to_string(a + 1) + "] is " + number(p) +
+                                   "; voxel sizes must be finite and non-zero");
+      out.spacing[a] = std::fabs(p);
+    } else {
+      out.spacing[a] = std::isfinite(p) && p > 0 ? p : 1.0;  // an axis the file does not have
+    }
+  }
+  if (!std::isfinite(h.slope))
+    throw InputError(path, "scl_slope is " + number(h.slope) + "; it must be finite (0: no scaling)");
+  if (h.slope != 0 && !std::isfinite(h.inter))
+    throw InputError(path, "scl_inter is " + number(h.inter) + "; it must be finite");
+  out.scl_slope = h.slope;
+  out.scl_inter = h.slope != 0 ? h.inter : 0;
+  if (!std::isfinite(h.vox_offset) || h.vox_offset < 0)
+    throw InputError(path, "vox_offset is " + number(h.vox_offset) +
+                               "; it must be a non-negative byte offset");
+
+  NimPtr nim(nifti_image_read(path.c_str(), /*read_data=*/0));
+  if (!nim) throw InputError(path, "nifticlib cannot read the NIfTI header");
+  if (nim->nx != out.dims.x || nim->ny != out.dims.y || nim->nz != out.dims.z ||
+      nim->datatype != h.datatype || nim->iname_offset < 0)
+    throw InputError(path, "nifticlib reads the header differently (dims " +
+                               std::to_string(nim->nx) + "x" + std::to_string(nim->ny) + "x" +
+                               std::to_string(nim->nz) + ")");
+  out.data_offset = static_cast<std::uint64_t>(nim->iname_offset);
+  out.orientation = orientation_of(*nim);
+
+  if (!gz) {
+    std::error_code ec;
+    const std::uint64_t size = fs::file_size(path, ec);
+    if (ec) throw InputError(path, "cannot read: " + ec.message());
+    const std::uint64_t bytes = static_cast<std::uint64_t>(out.dims.count()) * scalar_type_size(*type);
+    const bool huge = out.data_offset > std::numeric_limits<std::uint64_t>::max() - bytes;
+    if (huge || size < out.data_offset + bytes)
+      throw InputError(path, "truncated: the file is " + std::to_string(size) +
+                                 " bytes, but the header describes " + out.type + " " +
+                                 to_string(out.dims) + " voxels after " +
+                                 std::to_string(out.data_offset) + " header bytes = " +
+                                 (huge ? std::string("more than 2^64")
+                                       : std::to_string(out.data_offset + bytes)) +
+                                 " bytes");
+  }
+  return {out, std::move(nim)};
+}
+
+}  // namespace
+
+NiftiHeader read_nifti_header(const std::string& path) { return nifti_header_checked(path).first; }
+
+Volume read_nifti(const std::string& path, const ReadOptions& options) {
+  auto [h, nim] = nifti_header_checked(path);
+  const ScalarType type = *scalar_type_from_name(h.type);
+  const std::size_t size = scalar_type_size(type);
+  check_allocation(double(h.dims.count()) * sizeof(float), path, "the volume " + to_string(h.dims));
+  Volume v(h.dims, 0.0f, h.spacing);
+
+  const bool gz = is_gz(path);
+  Znz f = open_znz(path, gz);
+  if (znzseek(f.get(), static_cast<znz_off_t>(h.data_offset), SEEK_SET) < 0)
+    throw InputError(path, "truncated: cannot seek to the voxels at byte " +
+                               std::to_string(h.data_offset));
+  const bool swap = size > 1 && nim->byteorder != nifti_short_order();
+  const bool scale = h.scl_slope != 0;
+  // The first volume only (later ones follow it), through a fixed buffer.
+  constexpr std::size_t chunk = 1 << 16;
+  std::vector<unsigned char> buf(chunk * size);
+  const std::size_t n = v.size();
+  float* out = v.data().data();
+  for (std::size_t start = 0; start < n; start += chunk) {
+    const std::size_t m = std::min(chunk, n - start);
+    const std::size_t got = znz_read(buf.data(), m * size, f.get());
+    if (got != m * size)
+      throw InputError(path, std::string(gz ? "truncated or corrupt compressed data" : "truncated") +
+                                 ": the voxels end after " + std::to_string(start * size + got) +
+                                 " of " + std::to_string(n * size) + " bytes");
+    if (swap) nifti_swap_Nbytes(static_cast<std::int64_t>(m), static_cast<int>(size), buf.data());
+    convert_voxels(type, buf.data(), m, out + start, scale, h.scl_slope, h.scl_inter);
+  }
+  apply_nonfinite(path, v, options);
+  return v;
+}
+
+// ---- NRRD ----------------------------------------------------------------------
+
+namespace {
+
+// teem keeps its errors in biff, a global store, and its I/O flags are
+// globals too: one read at a time.
+std::mutex& teem_mutex() {
+  static std::mutex m;
+  return m;
+}
+
+// biff's text for the failed call: one line per level, outermost first
+// ("[nrrd] nrrdLoad: trouble reading ..."). The innermost says what is
+// wrong; the "trouble parsing FIELD info |...|" line, if any, says where.
+std::string teem_error() {
+  char* err = biffGetDone(NRRD);
+  const std::string text = err ? err : "";
+  std::free(err);
+  std::string inner, where;
+  std::istringstream lines(text);
+  for (std::string line; std::getline(lines, line);) {
+    if (line.rfind("[", 0) == 0)
+      if (auto p = line.find("] "); p != std::string::npos) line = line.substr(p + 2);
+    if (auto p = line.find(": "); p != std::string::npos && line.find(' ') > p)
+      line = line.substr(p + 2);
+    else if (!line.empty() && line.back() == ':' && line.find(' ') == std::string::npos)
+      line.clear();  // a level with nothing to add
+    if (line.empty()) continue;
+    if (line.find("trouble parsing") != std::string::npos && where.empty()) where = line;
+    inner = line;
+  }
+  if (inner.empty()) return "not a readable NRRD file";
+  std::string s = "NRRD: " + inner;
+  if (!where.empty() && where != inner) s += " (" + where + ")";
+  return one_line(s, 300);
+}
+
+struct TeemNrrd {
+  Nrrd* nrrd = nrrdNew();
+  NrrdIoState* nio = nrrdIoStateNew();
+  TeemNrrd() = default;
+  TeemNrrd(const TeemNrrd&) = delete;
+  TeemNrrd& operator=(const TeemNrrd&) = delete;
+  ~TeemNrrd() {
+    nrrdIoStateNix(nio);
+    nrrdNuke(nrrd);
+  }
+};
+
+void teem_load(const std::string& path, bool skip_data, TeemNrrd& t) {
+  std::lock_guard lock(teem_mutex());
+  nrrdStateVerboseIO = 0;  // else teem prints warnings (e.g. data left after the voxels)
+  if (!t.nrrd || !t.nio) throw std::bad_alloc();
+  t.nio->skipData = skip_data ? AIR_TRUE : AIR_FALSE;
+  if (nrrdLoad(t.nrrd, path.c_str(), t.nio)) throw InputError(path, teem_error());
+  if (t.nio->format != nrrdFormatNRRD)
+    throw InputError(path, std::string("not a NRRD file (teem reads it as ") +
+                               (t.nio->format ? t.nio->format->name : "another format") + ")");
+}
+
+std::optional<ScalarType> nrrd_scalar_type(int type) {
+  switch (type) {
+    case nrrdTypeChar: return ScalarType::i8;
+    case nrrdTypeUChar: return ScalarType::u8;
+    case nrrdTypeShort: return ScalarType::i16;
+    case nrrdTypeUShort: return ScalarType::u16;
+    case nrrdTypeInt: return ScalarType::i32;
+    case nrrdTypeUInt: return ScalarType::u32;
+    case nrrdTypeFloat: return ScalarType::f32;
+    case nrrdTypeDouble: return ScalarType::f64;
+    default: return std::nullopt;
+  }
+}
+
+std::string nrrd_sizes(const Nrrd& n) {
+  std::string s;
+  for (unsigned a = 0; a < n.dim; ++a) s += (a ? " " : "") + std::to_string(n.axis[a].size);
+  return s;
+}
+
+// The header of `path` through teem (no data read), checked.
+NrrdHeader nrrd_header_checked(const std::string& path, TeemNrrd& t) {
+  check_readable(path);
+  teem_load(path, /*skip_data=*/true, t);
+  const Nrrd& n = *t.nrrd;
+  NrrdHeader h;
+  if (n.dim < 1 || n.dim > NRRD_DIM_MAX)
+    throw InputError(path, "NRRD dimension " + std::to_string(n.dim) + " is not supported");
+  for (unsigned a = 3; a < n.dim; ++a)
+    if (n.axis[a].size != 1)
+      throw InputError(path, std::to_string(n.dim) + "-D NRRD (sizes " + nrrd_sizes(n) +
+                                 "); vplane reads scalar 3-D volumes (axes past the third must "
+                                 "have size 1)");
+  std::int64_t d[3];
+  for (unsigned a = 0; a < 3; ++a) {
+    const std::size_t s = a < n.dim ? n.axis[a].size : 1;
+    d[a] = s > static_cast<std::size_t>(std::numeric_limits<std::int64_t>::max())
+               ? std::numeric_limits<std::int64_t>::max()
+               : static_cast<std::int64_t>(s);
+  }
+  h.dims = Dims{d[0], d[1], d[2]};
+  check_dims(path, h.dims, "sizes", nrrd_sizes(n));
+
+  const auto type = nrrd_scalar_type(n.type);
+  if (!type)
+    throw InputError(path, std::string("type '") + airEnumStr(nrrdType, n.type) +
+                               "' is not supported; vplane reads " + scalar_type_list);
+  h.type = scalar_type_name(*type);
+  if (nrrdElementSize(&n) != scalar_type_size(*type))
+    throw InputError(path, "element size " + std::to_string(nrrdElementSize(&n)) + " for type " + h.type);
+
+  for (unsigned a = 0; a < 3 && a < n.dim; ++a) {
+    double sp = 0;
+    double dir[NRRD_SPACE_DIM_MAX];
+    const int status = nrrdSpacingCalculate(&n, a, &sp, dir);
+    const std::string axis = "axis " + std::to_string(a);
+    switch (status) {
+      case nrrdSpacingStatusNone: h.spacing[a] = 1.0; break;  // unknown: one unit
+      case nrrdSpacingStatusScalarNoSpace:
+        if (!std::isfinite(sp) || sp == 0)
+          throw InputError(path, axis + " spacing is " + number(sp) + "; it must be finite and non-zero");
+        h.spacing[a] = std::fabs(sp);
+        break;
+      case nrrdSpacingStatusDirection:
+        if (!std::isfinite(sp) || sp <= 0)
+          throw InputError(path, axis + " space direction has length " + number(sp) +
+                                     "; it must be finite and non-zero");
+        h.spacing[a] = sp;
+        break;
+      case nrrdSpacingStatusScalarWithSpace:
+        throw InputError(path, axis + " has both a spacing and a space direction");
+      default: throw InputError(path, axis + ": teem cannot tell its spacing");
+    }
+  }
+
+  for (unsigned i = 0; t.nio->dataFNArr && i < t.nio->dataFNArr->len; ++i) {
+    const std::string name = t.nio->dataFN[i] ? t.nio->dataFN[i] : "";
+    fs::path full(name);
+    if (full.is_relative() && t.nio->path) full = fs::path(t.nio->path) / full;
+    std::error_code ec;
+    if (!fs::is_regular_file(full, ec))
+      throw InputError(path, "data file '" + one_line(name) + "' " +
+                                 (fs::exists(full, ec) ? "is not a regular file" : "does not exist"));
+    h.data_files.push_back(full.string());
+  }
+  // Raw data shorter than the sizes say: refused here, before teem
+  // allocates the voxels (its read would find out only afterwards).
+  if (t.nio->encoding == nrrdEncodingRaw) {
+    const std::uint64_t bytes = static_cast<std::uint64_t>(h.dims.count()) * scalar_type_size(*type);
+    std::uint64_t have = 0;
+    std::error_code ec;
+    const bool attached = h.data_files.empty() && !t.nio->dataFNFormat;
+    if (attached) have = fs::file_size(path, ec);
+    for (const auto& f : h.data_files) have += fs::file_size(f, ec);
+    if ((attached || !h.data_files.empty()) && !ec && have < bytes)
+      throw InputError(path, std::string("truncated: the ") + (attached ? "file is " : "data file is ") +
+                                 std::to_string(have) + " bytes, but the header describes " + h.type +
+                                 " " + to_string(h.dims) + " voxels = " + std::to_string(bytes) +
+                                 " bytes of raw data");
+  }
+  h.encoding = t.nio->encoding ? t.nio->encoding->name : "?";
+  if (scalar_type_size(*type) > 1 && t.nio->encoding && t.nio->encoding->endianMatters)
+    h.endian = airEnumStr(airEndian, t.nio->endian);
+  return h;
+}
+
+}  // namespace
+
+NrrdHeader read_nrrd_header(const std::string& path) {
+  TeemNrrd t;
+  return nrrd_header_checked(path, t);
+}
+
+Volume read_nrrd(const std::string& path, const ReadOptions& options) {
+  NrrdHeader h;
+  {
+    TeemNrrd header;
+    h = nrrd_header_checked(path, header);
+  }
+  const ScalarType type = *scalar_type_from_name(h.type);
+  // teem holds the file's voxels while they are converted.
+  check_allocation(double(h.dims.count()) * double(sizeof(float) + scalar_type_size(type)), path,
+                   "the volume " + to_string(h.dims) + " (" + h.type + " as read and as float)");
+  TeemNrrd t;
+  teem_load(path, /*skip_data=*/false, t);
+  const Nrrd& n = *t.nrrd;
+  if (nrrd_scalar_type(n.type) != type || nrrdElementNumber(&n) != static_cast<std::size_t>(h.dims.count()) ||
+      !n.data)
+    throw InputError(path, "changed while being read");
+  Volume v(h.dims, 0.0f, h.spacing);
+  convert_voxels(type, static_cast<const unsigned char*>(n.data), v.size(), v.data().data());
+  apply_nonfinite(path, v, options);
+  return v;
+}
+
 // ---- By extension ------------------------------------------------------------
 
 VolumeFormat volume_format(const std::string& path) {
   const std::string l = lower(path);
   if (ends_with(l, ".vdb")) return VolumeFormat::vdb;
   if (ends_with(l, ".raw") || ends_with(l, ".json")) return VolumeFormat::raw;
-  throw InputError(path, "unknown volume format (expected .vdb, .raw or .raw.json)");
+  if (ends_with(l, ".nii") || ends_with(l, ".nii.gz")) return VolumeFormat::nifti;
+  if (ends_with(l, ".nrrd") || ends_with(l, ".nhdr")) return VolumeFormat::nrrd;
+  throw InputError(path, "unknown volume format (expected .vdb, .raw, .raw.json, .nii, .nii.gz, "
+                         ".nrrd or .nhdr)");
+}
+
+VolumeFormat output_volume_format(const std::string& path) {
+  const std::string l = lower(path);
+  if (ends_with(l, ".vdb")) return VolumeFormat::vdb;
+  if (ends_with(l, ".raw") || ends_with(l, ".json")) return VolumeFormat::raw;
+  if (ends_with(l, ".nii") || ends_with(l, ".nii.gz") || ends_with(l, ".nrrd") || ends_with(l, ".nhdr"))
+    throw InputError(path, "vplane reads NIfTI and NRRD files but does not write them; write "
+                           "FILE.vdb or FILE.raw");
+  throw InputError(path, "unknown output format (expected .vdb or .raw)");
+}
+
+std::string_view volume_format_name(VolumeFormat f) {
+  switch (f) {
+    case VolumeFormat::vdb: return "vdb";
+    case VolumeFormat::raw: return "raw";
+    case VolumeFormat::nifti: return "nifti";
+    case VolumeFormat::nrrd: return "nrrd";
+  }
+  return "?";
 }
 
 void precheck_volume(const std::string& path) {
-  if (volume_format(path) != VolumeFormat::raw) return;
-  const std::string side = sidecar_path(path), raw = raw_path(path);
-  if (raw == path) check_readable(raw);
-  if (!fs::exists(side)) throw InputError(side, "no such file (the JSON sidecar describing " + raw + ")");
-  const RawHeader h = read_raw_header(side);
-  (void)open_payload(raw, side, h);
-  check_allocation(double(h.dims.count()) * sizeof(float), raw, "the volume " + to_string(h.dims));
+  switch (volume_format(path)) {
+    case VolumeFormat::vdb: return;
+    case VolumeFormat::raw: {
+      const std::string side = sidecar_path(path), raw = raw_path(path);
+      if (raw == path) check_readable(raw);
+      if (!fs::exists(side))
+        throw InputError(side, "no such file (the JSON sidecar describing " + raw + ")");
+      const RawHeader h = read_raw_header(side);
+      (void)open_payload(raw, side, h);
+      check_allocation(double(h.dims.count()) * sizeof(float), raw, "the volume " + to_string(h.dims));
+      return;
+    }
+    case VolumeFormat::nifti: {
+      const NiftiHeader h = read_nifti_header(path);
+      check_allocation(double(h.dims.count()) * sizeof(float), path, "the volume " + to_string(h.dims));
+      return;
+    }
+    case VolumeFormat::nrrd: {
+      const NrrdHeader h = read_nrrd_header(path);
+      const double size = double(scalar_type_size(*scalar_type_from_name(h.type)));
+      check_allocation(double(h.dims.count()) * (sizeof(float) + size), path,
+                       "the volume " + to_string(h.dims) + " (" + h.type + " as read and as float)");
+      return;
+    }
+  }
 }
 
 Volume read_volume(const std::string& path, const ReadOptions& options,
@@ -674,16 +1271,19 @@ Volume read_volume(const std::string& path, const ReadOptions& options,
   switch (volume_format(path)) {
     case VolumeFormat::vdb: return read_vdb(path, grid_name, options);
     case VolumeFormat::raw: return read_raw(path, options);
+    case VolumeFormat::nifti: return read_nifti(path, options);
+    case VolumeFormat::nrrd: return read_nrrd(path, options);
   }
   throw InputError(path, "unknown volume format");
 }
 
 void write_volume(const std::string& path, const Volume& volume, const WriteOptions& options) {
-  switch (volume_format(path)) {
+  switch (output_volume_format(path)) {
     case VolumeFormat::vdb: write_vdb(path, volume, "density", options); return;
     case VolumeFormat::raw:
       write_raw(path, volume, RawType::f32, Endian::little, options.description);
       return;
+    default: throw InputError(path, "unknown output format (expected .vdb or .raw)");
   }
 }
 

@@ -1,5 +1,6 @@
 // Reading and writing volumes: OpenVDB (.vdb) and raw voxels with a JSON
-// sidecar (FILE.raw + FILE.raw.json). Every reader checks its input and
+// sidecar (FILE.raw + FILE.raw.json); reading NIfTI-1/-2 (.nii, .nii.gz,
+// through nifticlib) and NRRD (.nrrd, .nhdr, through teem). Every reader checks its input and
 // throws InputError(path, problem) rather than trusting it; every writer is
 // atomic (see atomic_file.h). The file conventions are described in the
 // README section "Volume files".
@@ -107,23 +108,76 @@ void write_raw(const std::string& path_raw, const LabelVolume& labels,
                const std::string& description = {});
 LabelVolume read_label_raw(const std::string& path_of_raw_or_sidecar);
 
+// ---- NIfTI (.nii, .nii.gz) -------------------------------------------------
+
+// What the header of a single-file NIfTI-1 or NIfTI-2 volume says, after the
+// checks (dims, datatype, pixdim, scaling, offset, file size when not
+// compressed). Spacing is |pixdim[1..3]|; the qform/sform are not applied
+// (voxels stay in file order, i fastest), `orientation` only describes them.
+struct NiftiHeader {
+  int version = 1;                 // 1 or 2
+  Dims dims;                       // dim[1..3] (1 past dim[0])
+  glm::dvec3 spacing{1.0};
+  std::string type;                // "u8", "i8", "u16", "i16", "u32", "i32", "f32", "f64"
+  std::int64_t volumes = 1;        // dim[4] * ... * dim[dim[0]]; only the first is read
+  double scl_slope = 0, scl_inter = 0;  // slope 0: no scaling
+  std::uint64_t data_offset = 0;   // vox_offset as nifticlib applies it
+  std::string orientation;         // e.g. "sform: i L->R, j P->A, k I->S" or "none"
+};
+
+NiftiHeader read_nifti_header(const std::string& path);
+
+// The first 3-D volume of FILE.nii or FILE.nii.gz as float, scl_slope and
+// scl_inter applied (when the slope is not 0).
+Volume read_nifti(const std::string& path, const ReadOptions& options = {});
+
+// ---- NRRD (.nrrd, .nhdr) ----------------------------------------------------
+
+// What the header of a NRRD file says, after the checks. Spacing per axis:
+// |spacings| or the length of the space direction; 1 where the file gives
+// neither (or "nan", NRRD's unknown). Space directions and origin are not
+// applied (voxels stay in file order, axis 0 fastest).
+struct NrrdHeader {
+  Dims dims;                // sizes of the first three axes (1 past dimension)
+  glm::dvec3 spacing{1.0};
+  std::string type;         // "u8", "i8", "u16", "i16", "u32", "i32", "f32", "f64"
+  std::string encoding;     // teem's name: "raw", "gzip", "ascii", ...
+  std::string endian;       // "little", "big" or "" (not needed for the type)
+  std::vector<std::string> data_files;  // detached data (.nhdr); empty when attached
+};
+
+NrrdHeader read_nrrd_header(const std::string& path);
+
+Volume read_nrrd(const std::string& path, const ReadOptions& options = {});
+
 // ---- By extension ----------------------------------------------------------
 
-enum class VolumeFormat { vdb, raw };
-// .vdb -> vdb; .raw or .json -> raw; anything else: InputError(path, ...).
+enum class VolumeFormat { vdb, raw, nifti, nrrd };
+// .vdb -> vdb; .raw or .json -> raw; .nii or .nii.gz -> nifti; .nrrd or
+// .nhdr -> nrrd; anything else: InputError(path, ...).
 VolumeFormat volume_format(const std::string& path);
 
+// The format of an output name: vdb or raw; InputError for any other name,
+// NIfTI and NRRD included (vplane reads those, it does not write them).
+VolumeFormat output_volume_format(const std::string& path);
+
+// "vdb", "raw", "nifti", "nrrd".
+std::string_view volume_format_name(VolumeFormat f);
+
 // The checks a read makes before it reads the data: for a raw pair the
-// sidecar, the file size it implies and the memory limit; nothing for .vdb
-// (its header is read in the read itself). For a progress line that should
-// come only once the input is known to be readable.
+// sidecar, the file size it implies and the memory limit; for NIfTI and NRRD
+// the header checks and the memory limit; nothing for .vdb (its header is
+// read in the read itself). For a progress line that should come only once
+// the input is known to be readable.
 void precheck_volume(const std::string& path);
 
-// read_vdb or read_raw by extension; `grid_name` is used for .vdb only.
+// read_vdb, read_raw, read_nifti or read_nrrd by extension; `grid_name` is
+// used for .vdb only.
 Volume read_volume(const std::string& path, const ReadOptions& options = {},
                    const std::string& grid_name = "density");
 
-// write_vdb ("density") or write_raw (f32, little endian) by extension.
+// write_vdb ("density") or write_raw (f32, little endian) by extension;
+// InputError for any other name (see output_volume_format).
 void write_volume(const std::string& path, const Volume& volume, const WriteOptions& options = {});
 
 }  // namespace vplane::datasets

@@ -29,7 +29,8 @@ void print_usage() {
       "\n"
       "  --axis A        x, y or z\n"
       "  --out FILE      FILE.vdb (float grid, air -1000 inactive) or FILE.raw (f32 +\n"
-      "                  FILE.raw.json); the input may be either\n"
+      "                  FILE.raw.json); the input may be either, or NIfTI (.nii,\n"
+      "                  .nii.gz) or NRRD (.nrrd, .nhdr)\n"
       "  --grid NAME     grid to read from a .vdb input, also the output grid's name\n"
       "                  (default: density)\n"
       "  --nonfinite P   NaN/Inf voxels in the input: reject (default), zero or clamp\n"
@@ -71,7 +72,7 @@ int cmd_compress(Args& args) {
 
   // Output checked before reading: a bad name fails at once.
   const std::string out = args.require("out");
-  const auto out_format = datasets::volume_format(out);
+  const auto out_format = datasets::output_volume_format(out);
   datasets::check_output_directory(out);
 
   datasets::precheck_volume(in);

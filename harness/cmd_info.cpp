@@ -27,8 +27,8 @@ void print_usage() {
       "usage: vplane info FILE [--tf TF.json] [--grid NAME] [--nonfinite reject|zero|clamp]\n"
       "\n"
       "Print dims (WxHxD), spacing, value range and voxel count of a volume\n"
-      "(FILE.vdb, FILE.raw or FILE.raw.json), and the voxels per class of a\n"
-      "transfer function.\n"
+      "(FILE.vdb, FILE.raw or FILE.raw.json, NIfTI FILE.nii or FILE.nii.gz, NRRD\n"
+      "FILE.nrrd or FILE.nhdr), and the voxels per class of a transfer function.\n"
       "\n"
       "  --tf TF.json    transfer function (default: the sloth's, datasets/sloth.tf.json)\n"
       "  --grid NAME     grid to read from a .vdb (default: density)\n"
@@ -101,10 +101,22 @@ int cmd_info(Args& args) {
   std::printf("file: %s\n", file.c_str());
   if (format == datasets::VolumeFormat::vdb) {
     std::printf("format: vdb, grid '%s'\n", grid.value_or("density").c_str());
-  } else {
+  } else if (format == datasets::VolumeFormat::raw) {
     const auto h = datasets::read_raw_header(datasets::sidecar_path(file));
     std::printf("format: raw, %s %s endian\n", std::string(datasets::raw_type_name(h.type)).c_str(),
                 h.endian == datasets::Endian::little ? "little" : "big");
+  } else if (format == datasets::VolumeFormat::nifti) {
+    const auto h = datasets::read_nifti_header(file);
+    std::printf("format: nifti-%d, %s", h.version, h.type.c_str());
+    if (h.scl_slope != 0) std::printf(", scl_slope %g scl_inter %g", h.scl_slope, h.scl_inter);
+    if (h.volumes > 1) std::printf(", first of %lld volumes", static_cast<long long>(h.volumes));
+    std::printf("\norientation: %s (not applied: voxels in file order)\n", h.orientation.c_str());
+  } else {
+    const auto h = datasets::read_nrrd_header(file);
+    std::printf("format: nrrd, %s, %s encoding%s%s", h.type.c_str(), h.encoding.c_str(),
+                h.endian.empty() ? "" : ", ", h.endian.empty() ? "" : (h.endian + " endian").c_str());
+    for (const auto& d : h.data_files) std::printf(", data file %s", d.c_str());
+    std::printf("\n");
   }
   std::printf("dims: %s\n", datasets::to_string(v.dims()).c_str());
   std::printf("spacing: %g %g %g\n", v.spacing().x, v.spacing().y, v.spacing().z);

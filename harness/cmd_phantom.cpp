@@ -114,7 +114,7 @@ int cmd_phantom(Args& args) {
 
   // Every output name is checked before the (possibly long) generation.
   const std::string out = args.require("out");
-  if (datasets::volume_format(out) == datasets::VolumeFormat::raw && !ends_with_raw(out))
+  if (datasets::output_volume_format(out) == datasets::VolumeFormat::raw && !ends_with_raw(out))
     throw InputError(out, "give the name of the .raw file; its sidecar is FILE.raw.json");
   datasets::check_output_directory(out);
   const auto labels = args.get("labels");

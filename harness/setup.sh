@@ -8,6 +8,7 @@ VPLANE_PACKAGES=(
   libopenimageio-dev openimageio-tools
   libceres-dev libeigen3-dev libgoogle-glog-dev
   libglm-dev libtbb-dev nlohmann-json3-dev libblosc-dev libimath-dev
+  libnifti2-dev libteem-dev mricron-data
   libgtest-dev libbenchmark-dev
   python3-matplotlib python3-numpy
 )

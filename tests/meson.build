@@ -3,7 +3,7 @@
 test_modules = {
   'volume' : {'sources' : files('test_volume.cpp'), 'deps' : [datasets_dep]},
   'phantom' : {'sources' : files('test_phantom.cpp'), 'deps' : [datasets_dep]},
-  'volume_io' : {'sources' : files('test_volume_io.cpp'), 'deps' : [datasets_dep]},
+  'volume_io' : {'sources' : files('test_volume_io.cpp'), 'deps' : [datasets_dep, nifti_dep, teem_dep]},
   'transfer_function' : {'sources' : files('test_transfer_function.cpp'), 'deps' : [datasets_dep]},
   'compositor' : {'sources' : files('test_compositor.cpp'), 'deps' : [engine_dep]},
   'virtual_plane' : {'sources' : files('test_virtual_plane.cpp'), 'deps' : [engine_dep]},

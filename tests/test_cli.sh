@@ -174,6 +174,103 @@ ok "NaN voxels mapped" info nan.raw --nonfinite zero && expect_stdout "NaN voxel
 bad "bad --nonfinite" "--nonfinite" info nan.raw --nonfinite ignore
 bad "NaN voxels in compress" nan.raw compress --axis x nan.raw --out nan_x.raw
 
+# ---- NIfTI and NRRD -------------------------------------------------------------
+# patch FILE OFFSET BYTES: overwrite bytes in place (printf escapes).
+patch() { printf "$3" | dd of="$1" bs=1 seek="$2" conv=notrunc status=none; }
+mri_tf="$data/../../datasets/mri.tf.json"
+ok "info nii" info "$data/small_i16.nii" && expect_stdout "info nii" "dims: 6x5x4" &&
+  expect_stdout "info nii format" "format: nifti-1, i16" && expect_stdout "info nii spacing" "spacing: 0.9 0.9 1.5"
+ok "info nii.gz" info "$data/small_u8.nii.gz" --tf "$mri_tf" && expect_stdout "info nii.gz" "dims: 6x5x4" &&
+  expect_stdout "info nii.gz format" "format: nifti-1, u8" && expect_stdout "info nii.gz range" "range: 0 .. 199"
+ok "info nrrd" info "$data/small.nrrd" && expect_stdout "info nrrd" "dims: 6x5x4" &&
+  expect_stdout "info nrrd format" "format: nrrd, i16, raw encoding, little endian" &&
+  expect_stdout "info nrrd spacing" "spacing: 0.9 0.9 1.5"
+ok "compress nrrd" compress --axis z "$data/small.nrrd" --out small_z.vdb &&
+  expect_stdout "compress nrrd" "compressed=6x5x2"
+ok "info compressed nrrd" info small_z.vdb && expect_stdout "info compressed nrrd" "dims: 6x5x2"
+ok "render nii" render "$data/small_i16.nii" --tf "$mri_tf" --method exact --out small.png &&
+  if [ -s small.png ]; then passed=$((passed + 1)); else fail "render nii: no image written"; fi
+rm -f small_z.vdb small.png
+bad "compress to nii" out.nii compress --axis z "$data/small.nrrd" --out out.nii
+bad "compress to nrrd" out.nrrd compress --axis z "$data/small.nrrd" --out out.nrrd
+bad "phantom to nii.gz" fog.nii.gz phantom --kind fog --out fog.nii.gz
+
+# 4-D with two volumes: the first is read.
+cp "$data/small_i16.nii" t2.nii
+patch t2.nii 40 '\x04\x00'
+patch t2.nii 48 '\x02\x00'
+tail -c 240 "$data/small_i16.nii" >>t2.nii
+ok "info 4-D nii" info t2.nii && expect_stdout "info 4-D nii" "first of 2 volumes" &&
+  expect_stdout "info 4-D nii dims" "dims: 6x5x4"
+
+bad "nii missing" missing.nii info missing.nii
+: >empty.nii
+bad "nii empty" "empty.nii: empty file" info empty.nii
+echo "not a nifti file, just some text that is long enough to hold a header" >text.nii
+bad "nii not NIfTI" "text.nii: not a NIfTI file" info text.nii
+head -c 200 "$data/small_i16.nii" >header.nii
+bad "nii truncated header" "header.nii: truncated header" info header.nii
+head -c 500 "$data/small_i16.nii" >short.nii
+bad "nii truncated data" "short.nii: truncated" info short.nii
+bad "nii truncated data in render" "short.nii: truncated" render short.nii --out bad.png
+head -c 100 "$data/small_u8.nii.gz" >short.nii.gz
+bad "nii.gz truncated" "short.nii.gz: truncated or corrupt" info short.nii.gz
+cp "$data/small_i16.nii" magic.nii && patch magic.nii 344 'xyz'
+bad "nii bad magic" "magic.nii: no NIfTI-1 magic" info magic.nii
+cp "$data/small_i16.nii" complex.nii && patch complex.nii 70 '\x20\x00'
+bad "nii complex" "complex.nii: datatype COMPLEX64" info complex.nii
+cp "$data/small_i16.nii" rgb.nii && patch rgb.nii 70 '\x80\x00'
+bad "nii RGB" "rgb.nii: datatype RGB24" info rgb.nii
+cp "$data/small_i16.nii" zero.nii && patch zero.nii 44 '\x00\x00'
+bad "nii zero dim" "zero.nii: dim[2] is 0" info zero.nii
+cp "$data/small_i16.nii" negative.nii && patch negative.nii 42 '\xfd\xff'
+bad "nii negative dim" "negative.nii: dim[1] is -3" info negative.nii
+cp "$data/small_i16.nii" huge.nii && patch huge.nii 42 '\xff\x7f\xff\x7f\xff\x7f'
+bad "nii absurd dims" "huge.nii: dims 32767x32767x32767 exceed the limit" info huge.nii
+cp "$data/small_i16.nii" big.nii && patch big.nii 42 '\x00\x04\x00\x04\x00\x04'
+bad "nii dims beyond the file" "big.nii: truncated: the file is 592 bytes" info big.nii
+cp "$data/small_i16.nii" nan.nii && patch nan.nii 80 '\x00\x00\xc0\x7f'
+bad "nii NaN pixdim" "nan.nii: pixdim[1] is nan" info nan.nii
+
+tail -c 240 "$data/small.nrrd" >small.raw
+printf 'NRRD0004\ntype: short\ndimension: 3\nsizes: 6 5 4\nspacings: 2 2 3\nencoding: raw\nendian: little\ndata file: small.raw\n' >small.nhdr
+ok "info nhdr" info small.nhdr && expect_stdout "info nhdr" "data file ./small.raw" &&
+  expect_stdout "info nhdr spacing" "spacing: 2 2 3"
+bad "nrrd missing" missing.nrrd info missing.nrrd
+head -c 300 "$data/small.nrrd" >short.nrrd
+bad "nrrd truncated" "short.nrrd: NRRD: fread got only" info short.nrrd
+printf 'NRRX0004\ntype: short\n' >magic.nrrd
+bad "nrrd bad magic" "magic.nrrd: NRRD: couldn't parse" info magic.nrrd
+nrrd_head() { printf 'NRRD0004\ntype: %s\ndimension: %s\nsizes: %s\n%sencoding: raw\nendian: little\n\n' "$@"; }
+{ nrrd_head "long long" 3 "6 5 4" ""; head -c 960 /dev/zero; } >llong.nrrd
+bad "nrrd unsupported type" "llong.nrrd: type 'long long int' is not supported" info llong.nrrd
+{ nrrd_head complex 3 "6 5 4" ""; } >complex.nrrd
+bad "nrrd unknown type" "complex.nrrd: NRRD: couldn't parse type" info complex.nrrd
+{ nrrd_head short 3 "6 0 4" ""; } >zero.nrrd
+bad "nrrd zero size" "zero.nrrd: NRRD: axis 1 size is zero" info zero.nrrd
+{ nrrd_head short 4 "2 6 5 4" ""; head -c 480 /dev/zero; } >four.nrrd
+bad "nrrd 4-D" "four.nrrd: 4-D NRRD" info four.nrrd
+{ nrrd_head short 3 "400000 400000 400000" ""; } >huge.nrrd
+bad "nrrd absurd sizes" "huge.nrrd: sizes 400000 400000 400000 exceed the limit" info huge.nrrd
+{ nrrd_head short 3 "4000000000 4000000000 4000000000" ""; } >overflow.nrrd
+bad "nrrd sizes overflow" "overflow.nrrd: NRRD: total # of elements too large" info overflow.nrrd
+{ nrrd_head short 3 "6 5 4" "spacings: inf 1 1\n"; head -c 240 /dev/zero; } >inf.nrrd
+bad "nrrd inf spacing" "inf.nrrd: NRRD: axis 0 spacing (inf) invalid" info inf.nrrd
+printf 'NRRD0004\ntype: short\ndimension: 3\nsizes: 6 5 4\nencoding: raw\nendian: little\ndata file: gone.raw\n' >gone.nhdr
+bad "nhdr missing data file" "gone.nhdr: NRRD: couldn't open" info gone.nhdr
+
+# The real volume: the Colin 27 MRI of Debian's mricron-data (harness/setup.sh installs it).
+ch2=/usr/share/mricron/templates/ch2.nii.gz
+if [ -f "$ch2" ]; then
+  ok "info ch2" info "$ch2" --tf "$mri_tf" && expect_stdout "info ch2" "dims: 181x217x181" &&
+    expect_stdout "info ch2 format" "format: nifti-1, u8"
+  ok "render ch2" render --volume "$ch2" --tf "$mri_tf" --method exact --out ch2.png &&
+    if [ -s ch2.png ]; then passed=$((passed + 1)); else fail "render ch2: no image written"; fi
+  rm -f ch2.png
+else
+  echo "SKIP: $ch2 missing (Debian package mricron-data); the real MRI volume not checked"
+fi
+
 cat >opacity.tf.json <<'EOF'
 {"unit_distance": 1, "classes": [
   {"name": "bone", "range": [450, 3072], "color": [1, 1, 1], "opacity": [[450, 0], [1000, 1.5]]}]}

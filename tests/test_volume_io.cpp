@@ -1,6 +1,8 @@
-// Volume files: bit-exact round trips (.vdb, raw), hand-made raw files of
-// every voxel type and byte order, every bad-input case (InputError naming
-// the file), the non-finite policies and crash-safe writing.
+// Volume files: bit-exact round trips (.vdb, raw), hand-made raw, NIfTI and
+// NRRD files of every voxel type and byte order (and NIfTI/NRRD files
+// written by nifticlib and teem themselves), every bad-input case
+// (InputError naming the file), the non-finite policies and crash-safe
+// writing.
 // VPLANE_SHOW_ERRORS=1 prints every expected error message.
 #include <gtest/gtest.h>
 
@@ -26,8 +28,12 @@
 #include <openvdb/io/File.h>
 #include <openvdb/io/Stream.h>
 
+#include <nifti2_io.h>
+#include <teem/nrrd.h>
+
 #include "datasets/atomic_file.h"
 #include "datasets/error.h"
+#include "datasets/memory_limit.h"
 #include "datasets/vdb_check.h"
 #include "datasets/volume_io.h"
 
@@ -639,9 +645,502 @@ TEST_F(VolumeIo, DispatchByExtension) {
   expect_bit_equal(v, read_volume(path("a.vdb")));
   expect_bit_equal(v, read_volume(path("a.raw")));
   expect_bit_equal(v, read_volume(path("a.raw.json")));
-  expect_input_error([&] { read_volume(path("a.nii")); }, {path("a.nii"), "unknown volume format"});
-  expect_input_error([&] { write_volume(path("a.png"), v); }, {path("a.png"), "unknown volume format"});
+  expect_input_error([&] { read_volume(path("a.nii")); }, {path("a.nii"), "no such file"});
+  expect_input_error([&] { read_volume(path("a.png")); }, {path("a.png"), "unknown volume format"});
+  expect_input_error([&] { write_volume(path("a.png"), v); }, {path("a.png"), "unknown output format"});
   expect_input_error([&] { write_volume(path("b.raw.json"), v); }, {path("b.raw.json")});
+}
+
+// ---- NIfTI (.nii, .nii.gz) -------------------------------------------------------
+
+namespace {
+
+// Voxel values every type holds exactly, and their bytes.
+const std::vector<double> small_values = {0, 1, 2, 3, 4, 5, 6, 7, 8, 9, 10, 11};
+
+template <class T>
+std::vector<unsigned char> bytes_of(const std::vector<double>& values, bool big_endian) {
+  std::vector<unsigned char> out;
+  for (double d : values) {
+    const T v = static_cast<T>(d);
+    unsigned char b[sizeof(T)];
+    std::memcpy(b, &v, sizeof(T));
+    if (big_endian) std::reverse(b, b + sizeof(T));
+    out.insert(out.end(), b, b + sizeof(T));
+  }
+  return out;
+}
+
+std::vector<unsigned char> typed_bytes(const std::string& type, const std::vector<double>& values,
+                                       bool big_endian) {
+  if (type == "u8") return bytes_of<std::uint8_t>(values, big_endian);
+  if (type == "i8") return bytes_of<std::int8_t>(values, big_endian);
+  if (type == "u16") return bytes_of<std::uint16_t>(values, big_endian);
+  if (type == "i16") return bytes_of<std::int16_t>(values, big_endian);
+  if (type == "u32") return bytes_of<std::uint32_t>(values, big_endian);
+  if (type == "i32") return bytes_of<std::int32_t>(values, big_endian);
+  if (type == "f32") return bytes_of<float>(values, big_endian);
+  return bytes_of<double>(values, big_endian);
+}
+
+int nifti_datatype(const std::string& type) {
+  if (type == "u8") return DT_UINT8;
+  if (type == "i8") return DT_INT8;
+  if (type == "u16") return DT_UINT16;
+  if (type == "i16") return DT_INT16;
+  if (type == "u32") return DT_UINT32;
+  if (type == "i32") return DT_INT32;
+  if (type == "f32") return DT_FLOAT32;
+  return DT_FLOAT64;
+}
+
+const std::vector<std::string> all_types = {"u8", "i8", "u16", "i16", "u32", "i32", "f32", "f64"};
+
+// A NIfTI-1 header (nifticlib's struct) for a 3-D volume; tests change its
+// fields before nifti_file writes it.
+nifti_1_header nifti1_header(std::array<short, 3> dims, const std::string& type) {
+  nifti_1_header h;
+  std::memset(&h, 0, sizeof h);
+  h.sizeof_hdr = 348;
+  h.dim[0] = 3;
+  for (int a = 0; a < 3; ++a) h.dim[a + 1] = dims[static_cast<std::size_t>(a)];
+  for (int i = 4; i < 8; ++i) h.dim[i] = 1;
+  h.datatype = static_cast<short>(nifti_datatype(type));
+  h.bitpix = static_cast<short>(8 * typed_bytes(type, {0}, false).size());
+  h.pixdim[0] = 1;
+  h.pixdim[1] = 0.5f;
+  h.pixdim[2] = 1.5f;
+  h.pixdim[3] = 2.0f;
+  h.vox_offset = 352;
+  std::memcpy(h.magic, "n+1", 4);
+  return h;
+}
+
+// header + 4 bytes of "no extensions" + payload, byte-swapped as a
+// big-endian machine would write it when asked; gzip-compressed through
+// znzlib for a .gz name.
+void nifti_file(const std::string& file, nifti_1_header h, const std::vector<unsigned char>& payload,
+                bool big_endian = false) {
+  if (big_endian) nifti_swap_as_nifti1(&h);
+  std::vector<unsigned char> bytes(sizeof h);
+  std::memcpy(bytes.data(), &h, sizeof h);
+  bytes.resize(bytes.size() + 4, 0);
+  bytes.insert(bytes.end(), payload.begin(), payload.end());
+  const bool gz = file.size() > 3 && file.substr(file.size() - 3) == ".gz";
+  znzFile f = znzopen(file.c_str(), "wb", gz ? 1 : 0);
+  ASSERT_FALSE(znz_isnull(f));
+  ASSERT_EQ(znzwrite(bytes.data(), 1, bytes.size(), f), bytes.size());
+  znzclose(f);
+}
+
+std::vector<unsigned char> read_all(const std::string& file) {
+  std::ifstream in(file, std::ios::binary);
+  return {std::istreambuf_iterator<char>(in), std::istreambuf_iterator<char>()};
+}
+
+}  // namespace
+
+TEST_F(VolumeIo, NiftiEveryTypeInBothByteOrders) {
+  for (const auto& type : all_types)
+    for (bool big : {false, true})
+      for (const std::string ext : {".nii", ".nii.gz"}) {
+        SCOPED_TRACE(type + (big ? " big endian " : " little endian ") + ext);
+        const std::string file = path(type + (big ? "_be" : "_le") + ext);
+        nifti_file(file, nifti1_header({3, 2, 2}, type), typed_bytes(type, small_values, big), big);
+        const NiftiHeader h = read_nifti_header(file);
+        EXPECT_EQ(h.version, 1);
+        EXPECT_EQ(h.type, type);
+        EXPECT_EQ(h.dims, (Dims{3, 2, 2}));
+        EXPECT_EQ(h.volumes, 1);
+        const Volume v = read_volume(file);
+        ASSERT_EQ(v.dims(), (Dims{3, 2, 2}));
+        EXPECT_EQ(v.spacing(), glm::dvec3(0.5, 1.5, 2.0));
+        for (std::size_t i = 0; i < small_values.size(); ++i)
+          EXPECT_EQ(v.data()[i], static_cast<float>(small_values[i])) << "voxel " << i;
+        EXPECT_EQ(v.at(2, 1, 0), 5.0f);  // x fastest, then y, then z
+        EXPECT_EQ(v.at(0, 0, 1), 6.0f);
+      }
+}
+
+TEST_F(VolumeIo, NiftiExtremeValuesAndScaling) {
+  auto h = nifti1_header({2, 2, 1}, "i16");
+  nifti_file(path("min_max.nii"), h, typed_bytes("i16", {-32768, 32767, -1, 0}, false));
+  EXPECT_EQ(read_nifti(path("min_max.nii")).data(), (std::vector<float>{-32768, 32767, -1, 0}));
+
+  h.scl_slope = 2.0f;
+  h.scl_inter = -1.0f;
+  nifti_file(path("scaled.nii"), h, typed_bytes("i16", {-10, 0, 1, 100}, false));
+  EXPECT_EQ(read_nifti_header(path("scaled.nii")).scl_slope, 2.0);
+  EXPECT_EQ(read_nifti_header(path("scaled.nii")).scl_inter, -1.0);
+  EXPECT_EQ(read_nifti(path("scaled.nii")).data(), (std::vector<float>{-21, -1, 1, 199}));
+
+  h.scl_slope = 0;  // 0: no scaling, whatever scl_inter says
+  h.scl_inter = 1000;
+  nifti_file(path("unscaled.nii"), h, typed_bytes("i16", {-10, 0, 1, 100}, false));
+  EXPECT_EQ(read_nifti(path("unscaled.nii")).data(), (std::vector<float>{-10, 0, 1, 100}));
+
+  // u32 / i32 beyond 2^24 round to the nearest float; f64 beyond float's
+  // range is Inf, which the non-finite policy sees.
+  auto u = nifti1_header({2, 1, 1}, "u32");
+  nifti_file(path("u32.nii"), u, typed_bytes("u32", {4294967295.0, 16777217.0}, false));
+  EXPECT_EQ(read_nifti(path("u32.nii")).data(), (std::vector<float>{4294967296.0f, 16777216.0f}));
+  auto d = nifti1_header({2, 1, 1}, "f64");
+  nifti_file(path("f64.nii"), d, typed_bytes("f64", {1e300, 0.25}, false));
+  expect_input_error([&] { read_nifti(path("f64.nii")); },
+                     {path("f64.nii"), "1 non-finite voxel", "first at 0,0,0"});
+  ReadOptions clamp;
+  clamp.nonfinite = ReadOptions::NonFinite::clamp;
+  EXPECT_EQ(read_volume(path("f64.nii"), clamp).data(), (std::vector<float>{0.25f, 0.25f}));
+}
+
+// A NIfTI-2 file (nifticlib's nifti_2_header): 64-bit dims, double pixdim.
+std::vector<unsigned char> nifti2_bytes(std::array<std::int64_t, 3> dims, int datatype, int bitpix,
+                                        const std::vector<unsigned char>& payload) {
+  nifti_2_header h;
+  std::memset(&h, 0, sizeof h);
+  h.sizeof_hdr = 540;
+  std::memcpy(h.magic, "n+2\0\r\n\032\n", 8);
+  h.datatype = static_cast<short>(datatype);
+  h.bitpix = static_cast<short>(bitpix);
+  h.dim[0] = 3;
+  for (int a = 0; a < 3; ++a) h.dim[a + 1] = dims[static_cast<std::size_t>(a)];
+  for (int i = 4; i < 8; ++i) h.dim[i] = 1;
+  h.pixdim[0] = 1;
+  h.pixdim[1] = 0.8;
+  h.pixdim[2] = 0.9;
+  h.pixdim[3] = 3.0;
+  h.vox_offset = 544;
+  std::vector<unsigned char> bytes(sizeof h);
+  std::memcpy(bytes.data(), &h, sizeof h);
+  bytes.resize(bytes.size() + 4, 0);
+  bytes.insert(bytes.end(), payload.begin(), payload.end());
+  return bytes;
+}
+
+TEST_F(VolumeIo, NiftiWrittenByNifticlibAndNifti2) {
+  std::vector<double> values(24);
+  for (int i = 0; i < 24; ++i) values[static_cast<std::size_t>(i)] = 0.25 * i - 3.0;
+  {
+    // NIfTI-1 .nii.gz, written by nifticlib itself.
+    const std::string file = path("lib.nii.gz");
+    const std::int64_t dims[8] = {3, 4, 3, 2, 1, 1, 1, 1};
+    nifti_image* nim = nifti_make_new_nim(dims, DT_FLOAT32, 1);
+    ASSERT_NE(nim, nullptr);
+    auto* data = static_cast<float*>(nim->data);
+    for (int i = 0; i < 24; ++i) data[i] = static_cast<float>(values[static_cast<std::size_t>(i)]);
+    nim->pixdim[1] = nim->dx = 0.8;
+    nim->pixdim[2] = nim->dy = 0.9;
+    nim->pixdim[3] = nim->dz = 3.0;
+    ASSERT_EQ(nifti_set_filenames(nim, file.c_str(), 0, 1), 0);
+    nifti_image_write(nim);
+    nifti_image_free(nim);
+  }
+  write_bytes("v2.nii", nifti2_bytes({4, 3, 2}, DT_FLOAT64, 64, typed_bytes("f64", values, false)));
+  for (const std::string name : {"lib.nii.gz", "v2.nii"}) {
+    SCOPED_TRACE(name);
+    const NiftiHeader h = read_nifti_header(path(name));
+    EXPECT_EQ(h.version, name == "v2.nii" ? 2 : 1);
+    EXPECT_EQ(h.type, name == "v2.nii" ? "f64" : "f32");
+    const Volume v = read_volume(path(name));
+    ASSERT_EQ(v.dims(), (Dims{4, 3, 2}));
+    EXPECT_NEAR(v.spacing().x, 0.8, 1e-6);
+    EXPECT_NEAR(v.spacing().y, 0.9, 1e-6);
+    EXPECT_EQ(v.spacing().z, 3.0);
+    for (std::size_t i = 0; i < 24; ++i) EXPECT_EQ(v.data()[i], static_cast<float>(values[i]));
+  }
+}
+
+TEST_F(VolumeIo, NiftiFourDimensionsGiveTheFirstVolume) {
+  auto h = nifti1_header({2, 2, 1}, "u8");
+  h.dim[0] = 4;
+  h.dim[4] = 3;
+  nifti_file(path("t3.nii"), h, typed_bytes("u8", {1, 2, 3, 4, 11, 12, 13, 14, 21, 22, 23, 24}, false));
+  EXPECT_EQ(read_nifti_header(path("t3.nii")).volumes, 3);
+  EXPECT_EQ(read_volume(path("t3.nii")).data(), (std::vector<float>{1, 2, 3, 4}));
+
+  // A 2-D image is one slice; pixdim past dim[0] is ignored.
+  auto flat = nifti1_header({3, 2, 7}, "u8");
+  flat.dim[0] = 2;
+  flat.pixdim[3] = 0;
+  nifti_file(path("flat.nii"), flat, typed_bytes("u8", {1, 2, 3, 4, 5, 6}, false));
+  const Volume v = read_volume(path("flat.nii"));
+  EXPECT_EQ(v.dims(), (Dims{3, 2, 1}));
+  EXPECT_EQ(v.spacing(), glm::dvec3(0.5, 1.5, 1.0));
+
+  // A negative pixdim (a flip in old files) gives its magnitude.
+  auto neg = nifti1_header({2, 1, 1}, "u8");
+  neg.pixdim[1] = -0.75f;
+  nifti_file(path("neg.nii"), neg, typed_bytes("u8", {1, 2}, false));
+  EXPECT_EQ(read_volume(path("neg.nii")).spacing().x, 0.75);
+}
+
+TEST_F(VolumeIo, NiftiBadInput) {
+  const auto good = nifti1_header({3, 2, 2}, "i16");
+  const auto payload = typed_bytes("i16", small_values, false);
+  nifti_file(path("good.nii"), good, payload);
+  const auto bytes = read_all(path("good.nii"));
+  auto expect_bad = [&](const std::string& name, const std::vector<std::string>& fragments) {
+    SCOPED_TRACE(name);
+    std::vector<std::string> all{path(name)};
+    all.insert(all.end(), fragments.begin(), fragments.end());
+    expect_input_error([&] { read_volume(path(name)); }, all);
+    expect_input_error([&] { precheck_volume(path(name)); }, all);
+  };
+  auto with = [&](const std::string& name, const std::function<void(nifti_1_header&)>& change) {
+    auto h = good;
+    change(h);
+    nifti_file(path(name), h, payload);
+  };
+
+  expect_bad("missing.nii", {"no such file"});
+  write_bytes("empty.nii", {});
+  expect_bad("empty.nii", {"empty file"});
+  write_bytes("tiny.nii", {0x5c, 0x01});
+  expect_bad("tiny.nii", {"truncated", "2 bytes"});
+  write_text("text.nii", "this is not a NIfTI file at all, but long enough to be read as one......");
+  expect_bad("text.nii", {"not a NIfTI file", "expected 348"});
+  write_bytes("short_header.nii", std::vector<unsigned char>(bytes.begin(), bytes.begin() + 200));
+  expect_bad("short_header.nii", {"truncated header", "200 of 348"});
+  write_bytes("short_data.nii", std::vector<unsigned char>(bytes.begin(), bytes.end() - 3));
+  expect_bad("short_data.nii", {"truncated", "the file is 373 bytes", "i16 3x2x2 voxels after 352 header bytes = 376 bytes"});
+  with("magic.nii", [](auto& h) { std::memcpy(h.magic, "xyz", 4); });
+  expect_bad("magic.nii", {"no NIfTI-1 magic", "ANALYZE"});
+  with("pair.nii", [](auto& h) { std::memcpy(h.magic, "ni1", 4); });
+  expect_bad("pair.nii", {".hdr/.img pair"});
+  with("complex.nii", [](auto& h) { h.datatype = DT_COMPLEX64; });
+  expect_bad("complex.nii", {"datatype", "COMPLEX64", "not supported"});
+  with("rgb.nii", [](auto& h) { h.datatype = DT_RGB24; });
+  expect_bad("rgb.nii", {"datatype", "RGB24", "not supported"});
+  with("int64.nii", [](auto& h) { h.datatype = DT_INT64; });
+  expect_bad("int64.nii", {"INT64", "not supported"});
+  with("unknown_type.nii", [](auto& h) { h.datatype = 3; });
+  expect_bad("unknown_type.nii", {"(3) is not supported"});
+  with("dim0.nii", [](auto& h) { h.dim[0] = 0; });
+  expect_bad("dim0.nii", {"dim[0] is 0"});
+  with("dim8.nii", [](auto& h) { h.dim[0] = 8; });
+  expect_bad("dim8.nii", {"dim[0] is 8"});
+  with("zero_dim.nii", [](auto& h) { h.dim[2] = 0; });
+  expect_bad("zero_dim.nii", {"dim[2] is 0", "positive"});
+  with("negative_dim.nii", [](auto& h) { h.dim[1] = -3; });
+  expect_bad("negative_dim.nii", {"dim[1] is -3"});
+  with("zero_t.nii", [](auto& h) { h.dim[0] = 4; h.dim[4] = 0; });
+  expect_bad("zero_t.nii", {"dim[4] is 0"});
+  with("huge.nii", [](auto& h) { h.dim[1] = h.dim[2] = h.dim[3] = 32767; });
+  expect_bad("huge.nii", {"32767x32767x32767", "2^34"});
+  with("nan_pixdim.nii", [](auto& h) { h.pixdim[2] = std::numeric_limits<float>::quiet_NaN(); });
+  expect_bad("nan_pixdim.nii", {"pixdim[2] is nan"});
+  with("inf_pixdim.nii", [](auto& h) { h.pixdim[1] = inf_f; });
+  expect_bad("inf_pixdim.nii", {"pixdim[1] is inf"});
+  with("zero_pixdim.nii", [](auto& h) { h.pixdim[3] = 0; });
+  expect_bad("zero_pixdim.nii", {"pixdim[3] is 0"});
+  with("nan_slope.nii", [](auto& h) { h.scl_slope = std::numeric_limits<float>::quiet_NaN(); });
+  expect_bad("nan_slope.nii", {"scl_slope is nan"});
+  with("inf_inter.nii", [](auto& h) { h.scl_slope = 1; h.scl_inter = -inf_f; });
+  expect_bad("inf_inter.nii", {"scl_inter is -inf"});
+  with("neg_offset.nii", [](auto& h) { h.vox_offset = -4; });
+  expect_bad("neg_offset.nii", {"vox_offset is -4"});
+  with("far_offset.nii", [](auto& h) { h.vox_offset = 1e9f; });
+  expect_bad("far_offset.nii", {"truncated", "after 1000000000 header bytes"});
+
+  // Compressed: the size is known only once the data are read.
+  nifti_file(path("good.nii.gz"), good, payload);
+  const auto gz = read_all(path("good.nii.gz"));
+  write_bytes("short.nii.gz", std::vector<unsigned char>(gz.begin(), gz.begin() + static_cast<long>(gz.size()) - 20));
+  expect_input_error([&] { read_volume(path("short.nii.gz")); },
+                     {path("short.nii.gz"), "truncated or corrupt compressed data", "of 24 bytes"});
+  auto big_gz = good;
+  big_gz.dim[3] = 20;
+  nifti_file(path("short_data.nii.gz"), big_gz, payload);
+  expect_input_error([&] { read_volume(path("short_data.nii.gz")); },
+                     {path("short_data.nii.gz"), "the voxels end after 24 of 240 bytes"});
+  write_bytes("headless.nii.gz", std::vector<unsigned char>(gz.begin(), gz.begin() + 12));
+  expect_bad("headless.nii.gz", {"NIfTI header"});
+
+  // NIfTI-2: 64-bit dims that overflow any product.
+  write_bytes("v2_huge.nii", nifti2_bytes({std::int64_t{1} << 40, std::int64_t{1} << 40, std::int64_t{1} << 40},
+                                          DT_UINT8, 8, {1, 2, 3}));
+  expect_bad("v2_huge.nii", {"exceed the limit of 2^34 voxels"});
+
+  // The memory limit applies before anything is allocated.
+  // (compressed: no file size to check first).
+  with("big.nii", [](auto& h) { h.dim[1] = h.dim[2] = 2000; h.dim[3] = 1000; });
+  expect_bad("big.nii", {"truncated", "= 8000000352 bytes"});
+  auto big = good;
+  big.dim[1] = big.dim[2] = 2000;
+  big.dim[3] = 1000;
+  nifti_file(path("big.nii.gz"), big, payload);
+  set_memory_limit(std::size_t{1} << 30);
+  expect_bad("big.nii.gz", {"needs", "memory limit"});
+  set_memory_limit(0);
+}
+
+// ---- NRRD (.nrrd, .nhdr) ---------------------------------------------------------
+
+namespace {
+
+std::string nrrd_type_name(const std::string& type) {
+  if (type == "u8") return "uchar";
+  if (type == "i8") return "signed char";
+  if (type == "u16") return "ushort";
+  if (type == "i16") return "short";
+  if (type == "u32") return "uint";
+  if (type == "i32") return "int";
+  if (type == "f32") return "float";
+  return "double";
+}
+
+}  // namespace
+
+TEST_F(VolumeIo, NrrdEveryTypeAndEncoding) {
+  for (const auto& type : all_types)
+    for (bool big : {false, true}) {
+      SCOPED_TRACE(type + (big ? " big" : " little"));
+      const std::string file = path(type + (big ? "_be" : "_le") + ".nrrd");
+      const std::string header = "NRRD0004\ntype: " + nrrd_type_name(type) +
+                                 "\ndimension: 3\nsizes: 3 2 2\nspacings: 0.5 1.5 2\nencoding: raw\n"
+                                 "endian: " + (big ? "big" : "little") + "\n\n";
+      auto bytes = std::vector<unsigned char>(header.begin(), header.end());
+      const auto data = typed_bytes(type, small_values, big);
+      bytes.insert(bytes.end(), data.begin(), data.end());
+      write_bytes(type + (big ? "_be" : "_le") + ".nrrd", bytes);
+      const NrrdHeader h = read_nrrd_header(file);
+      EXPECT_EQ(h.type, type);
+      EXPECT_EQ(h.encoding, "raw");
+      EXPECT_EQ(h.endian, type == "u8" || type == "i8" ? "" : big ? "big" : "little");
+      const Volume v = read_volume(file);
+      ASSERT_EQ(v.dims(), (Dims{3, 2, 2}));
+      EXPECT_EQ(v.spacing(), glm::dvec3(0.5, 1.5, 2.0));
+      for (std::size_t i = 0; i < small_values.size(); ++i)
+        EXPECT_EQ(v.data()[i], static_cast<float>(small_values[i])) << "voxel " << i;
+    }
+
+  // ASCII encoding, space directions (spacing is their length), an unknown
+  // spacing ("nan": one unit).
+  write_text("ascii.nrrd",
+             "NRRD0004\ntype: float\ndimension: 3\nsizes: 2 2 1\nencoding: ascii\nspace: RAS\n"
+             "space directions: (0,-0.6,0) (0.8,0,0) (0,0,3)\nspace origin: (10,20,30)\n\n"
+             "1.5 -2 1e30 0\n");
+  Volume a = read_volume(path("ascii.nrrd"));
+  EXPECT_EQ(a.data(), (std::vector<float>{1.5f, -2.0f, 1e30f, 0.0f}));
+  EXPECT_NEAR(a.spacing().x, 0.6, 1e-12);
+  EXPECT_NEAR(a.spacing().y, 0.8, 1e-12);
+  EXPECT_EQ(a.spacing().z, 3.0);
+  write_text("nan_spacing.nrrd",
+             "NRRD0004\ntype: uchar\ndimension: 3\nsizes: 2 1 1\nspacings: nan -2 1\nencoding: ascii\n\n1 2\n");
+  EXPECT_EQ(read_volume(path("nan_spacing.nrrd")).spacing(), glm::dvec3(1.0, 2.0, 1.0));
+  // Two axes: one slice; a fourth axis of size 1 is dropped.
+  write_text("two.nrrd", "NRRD0004\ntype: uchar\ndimension: 2\nsizes: 2 3\nencoding: ascii\n\n1 2 3 4 5 6\n");
+  EXPECT_EQ(read_volume(path("two.nrrd")).dims(), (Dims{2, 3, 1}));
+  write_text("four.nrrd", "NRRD0004\ntype: uchar\ndimension: 4\nsizes: 2 1 1 1\nencoding: ascii\n\n1 2\n");
+  EXPECT_EQ(read_volume(path("four.nrrd")).dims(), (Dims{2, 1, 1}));
+
+  // Detached data (.nhdr) and gzip, both written by teem.
+  std::vector<std::int16_t> values(24);
+  for (int i = 0; i < 24; ++i) values[static_cast<std::size_t>(i)] = static_cast<std::int16_t>(i * 100 - 1000);
+  Nrrd* n = nrrdNew();
+  ASSERT_EQ(nrrdWrap_va(n, values.data(), nrrdTypeShort, 3, std::size_t{4}, std::size_t{3}, std::size_t{2}), 0);
+  nrrdAxisInfoSet_va(n, nrrdAxisInfoSpacing, 0.25, 0.5, 4.0);
+  for (const std::string name : {"teem.nhdr", "teem_gz.nrrd"}) {
+    NrrdIoState* nio = nrrdIoStateNew();
+    if (name == "teem_gz.nrrd") nio->encoding = nrrdEncodingGzip;
+    ASSERT_EQ(nrrdSave(path(name).c_str(), n, nio), 0) << name;
+    nrrdIoStateNix(nio);
+    const Volume v = read_volume(path(name));
+    ASSERT_EQ(v.dims(), (Dims{4, 3, 2})) << name;
+    EXPECT_EQ(v.spacing(), glm::dvec3(0.25, 0.5, 4.0));
+    for (int i = 0; i < 24; ++i) EXPECT_EQ(v.data()[static_cast<std::size_t>(i)], static_cast<float>(i * 100 - 1000));
+  }
+  nrrdNix(n);
+  const NrrdHeader d = read_nrrd_header(path("teem.nhdr"));
+  ASSERT_EQ(d.data_files.size(), 1u);
+  EXPECT_EQ(fs::path(d.data_files[0]).filename(), "teem.raw");
+  EXPECT_EQ(read_nrrd_header(path("teem_gz.nrrd")).encoding, "gzip");
+}
+
+TEST_F(VolumeIo, NrrdBadInput) {
+  auto expect_bad = [&](const std::string& name, const std::vector<std::string>& fragments) {
+    SCOPED_TRACE(name);
+    std::vector<std::string> all{path(name)};
+    all.insert(all.end(), fragments.begin(), fragments.end());
+    expect_input_error([&] { read_volume(path(name)); }, all);
+    expect_input_error([&] { precheck_volume(path(name)); }, all);
+  };
+  auto header = [](std::string fields) {
+    while (!fields.empty() && fields.back() == '\n') fields.pop_back();
+    return "NRRD0004\n" + fields + "\nencoding: raw\nendian: little\n\n";
+  };
+  auto bad_header = [&](const std::string& name, const std::string& fields,
+                        const std::vector<std::string>& fragments) {
+    write_text(name, header(fields) + std::string(48, '\0'));
+    expect_bad(name, fragments);
+  };
+  const std::string dims = "dimension: 3\nsizes: 4 3 2\n";
+
+  expect_bad("missing.nrrd", {"no such file"});
+  write_text("empty.nrrd", "");
+  expect_bad("empty.nrrd", {"NRRD: immediately hit EOF"});
+  write_text("magic.nrrd", "NRRX0004\ntype: short\n");
+  expect_bad("magic.nrrd", {"couldn't parse \"NRRX0004\" as magic"});
+  write_text("pgm.nrrd", "P5\n2 2\n255\n\x01\x02\x03\x04");
+  expect_bad("pgm.nrrd", {"not a NRRD file (teem reads it as PNM)"});
+  bad_header("field.nrrd", "type: short\n" + dims + "spaceings: 1 1 1", {"\"spaceings\""});
+  bad_header("complex.nrrd", "type: complex\n" + dims, {"couldn't parse type \"complex\""});
+  bad_header("llong.nrrd", "type: long long\n" + dims, {"type 'long long int' is not supported"});
+  bad_header("block.nrrd", "type: block\nblock size: 2\n" + dims, {"type 'block' is not supported"});
+  bad_header("zero.nrrd", "type: short\ndimension: 3\nsizes: 4 0 2", {"axis 1 size is zero", "sizes info |4 0 2|"});
+  bad_header("negative.nrrd", "type: short\ndimension: 3\nsizes: 4 -3 2", {"sizes info |4 -3 2|"});
+  bad_header("huge.nrrd", "type: short\ndimension: 3\nsizes: 400000 400000 400000",
+             {"sizes 400000 400000 400000 exceed the limit of 2^34 voxels"});
+  bad_header("overflow.nrrd", "type: short\ndimension: 3\nsizes: 4000000000 4000000000 4000000000",
+             {"too large"});
+  bad_header("four.nrrd", "type: short\ndimension: 4\nsizes: 2 2 3 2", {"4-D NRRD (sizes 2 2 3 2)"});
+  bad_header("inf_spacing.nrrd", "type: short\n" + dims + "spacings: inf 1 1", {"axis 0 spacing (inf) invalid"});
+  bad_header("zero_spacing.nrrd", "type: short\n" + dims + "spacings: 1 0 1", {"axis 1 spacing (0) invalid"});
+  bad_header("inf_direction.nrrd",
+             "type: short\n" + dims + "space: RAS\nspace directions: (inf,0,0) (0,1,0) (0,0,1)",
+             {"space directions info"});
+  bad_header("zero_direction.nrrd",
+             "type: short\n" + dims + "space: RAS\nspace directions: (0,0,0) (0,1,0) (0,0,1)",
+             {"axis 0 space direction has length 0"});
+  write_text("short.nrrd", header("type: short\n" + dims) + std::string(10, '\0'));
+  expect_input_error([&] { read_volume(path("short.nrrd")); }, {path("short.nrrd"), "fread got only 5"});
+  {
+    std::string t = "NRRD0004\ntype: short\n" + dims + "encoding: gzip\nendian: little\n\ngarbage";
+    write_text("bad_gz.nrrd", t);
+    expect_input_error([&] { read_volume(path("bad_gz.nrrd")); }, {path("bad_gz.nrrd"), "NRRD:"});
+  }
+  write_text("detached.nhdr", "NRRD0004\ntype: short\n" + dims + "encoding: raw\nendian: little\ndata file: nothere.raw\n");
+  expect_bad("detached.nhdr", {"nothere.raw"});
+  write_text("device.nhdr", "NRRD0004\ntype: short\n" + dims + "encoding: raw\nendian: little\ndata file: /dev/zero\n");
+  expect_bad("device.nhdr", {"data file '/dev/zero' is not a regular file"});
+  write_text("ascii_short.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 2 2 1\nencoding: ascii\n\n1 2 nope\n");
+  expect_input_error([&] { read_volume(path("ascii_short.nrrd")); }, {path("ascii_short.nrrd"), "NRRD:"});
+  write_text("nan_values.nrrd", "NRRD0004\ntype: float\ndimension: 3\nsizes: 2 1 1\nencoding: ascii\n\nnan 1\n");
+  expect_input_error([&] { read_volume(path("nan_values.nrrd")); },
+                     {path("nan_values.nrrd"), "1 non-finite voxel"});
+
+  // Raw data shorter than the sizes say: refused before teem allocates.
+  bad_header("big.nrrd", "type: short\ndimension: 3\nsizes: 2000 2000 1000",
+             {"the file is", "i16 2000x2000x1000 voxels = 8000000000 bytes of raw data"});
+  write_text("big.nhdr", "NRRD0004\ntype: short\ndimension: 3\nsizes: 2000 2000 1000\nencoding: raw\n"
+                         "endian: little\ndata file: big.nrrd\n");
+  expect_bad("big.nhdr", {"the data file is", "8000000000 bytes of raw data"});
+  write_text("big_gz.nrrd", "NRRD0004\ntype: short\ndimension: 3\nsizes: 2000 2000 1000\nencoding: gzip\n"
+                            "endian: little\n\n");
+  set_memory_limit(std::size_t{1} << 30);
+  expect_bad("big_gz.nrrd", {"needs", "memory limit"});
+  set_memory_limit(0);
+}
+
+TEST_F(VolumeIo, NiftiAndNrrdAreReadOnly) {
+  const Volume v(Dims{2, 2, 2}, 1.0f);
+  for (const std::string name : {"a.nii", "a.nii.gz", "a.nrrd", "a.nhdr"}) {
+    expect_input_error([&] { write_volume(path(name), v); }, {path(name), "does not write them"});
+    expect_input_error([&] { output_volume_format(path(name)); }, {path(name), "does not write them"});
+  }
+  EXPECT_EQ(volume_format("x.NII.GZ"), VolumeFormat::nifti);
+  EXPECT_EQ(volume_format("x.nhdr"), VolumeFormat::nrrd);
+  EXPECT_TRUE(files().empty());
 }
 
 // ---- Non-finite voxels -------------------------------------------------------
