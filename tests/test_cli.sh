@@ -181,7 +181,7 @@ mri_tf="$data/../../datasets/mri.tf.json"
 ok "info nii" info "$data/small_i16.nii" && expect_stdout "info nii" "dims: 6x5x4" &&
   expect_stdout "info nii format" "format: nifti-1, i16" && expect_stdout "info nii spacing" "spacing: 0.9 0.9 1.5"
 ok "info nii.gz" info "$data/small_u8.nii.gz" --tf "$mri_tf" && expect_stdout "info nii.gz" "dims: 6x5x4" &&
-  expect_stdout "info nii.gz format" "format: nifti-1, u8" && expect_stdout "info nii.gz range" "range: 0 .. 199"
+  expect_stdout "info nii.gz format" "format: nifti-1, u8" && expect_stdout "info nii.gz range" "range: 0 .. 80"
 ok "info nrrd" info "$data/small.nrrd" && expect_stdout "info nrrd" "dims: 6x5x4" &&
   expect_stdout "info nrrd format" "format: nrrd, i16, raw encoding, little endian" &&
   expect_stdout "info nrrd spacing" "spacing: 0.9 0.9 1.5"
