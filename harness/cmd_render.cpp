@@ -159,7 +159,11 @@ int cmd_render(Args& args) {
                           {"termination", so.termination},
                           {"cells_written", counters.cells_written},
                           {"nodes_visited", counters.nodes_visited},
-                          {"bytes", bytes.total()}};
+                          {"bytes", bytes.total()},
+                          // The sampler's precomputed values and gradients
+                          // (all levels), made with the scene, not timed above.
+                          {"gradient_brick_bytes", scene.brick_bytes()},
+                          {"gradient_brick_seconds", scene.brick_seconds()}};
   for (const auto& [name, b] : bytes.parts) stats["bytes_parts"][name] = b;
   if (*method == engine::Method::sb || *method == engine::Method::sb_array)
     stats["sb_samples"] = keep == engine::Keep::all ? "all" : "visible";

@@ -1,7 +1,9 @@
 // Microbenchmark of the sampler every renderer shares (engine/scene.h): ns
 // per volume sample of a whole exact render of the scale-1 sloth, ortho-z,
 // one-voxel step, at the full level and at z/2, shaded and unshaded, on 1
-// and 2 threads. A sample is a position interpolated and classified
+// and 2 threads, with the gradient bricks and without them (six trilinear
+// lookups per shaded sample, SceneOptions::gradient_bricks = false), side by
+// side in one run. A sample is a position interpolated and classified
 // (Counters::samples); ns per sample is the render's wall time times the
 // threads over the samples, so it is comparable across thread counts.
 //   build/tests/bench_sampler --benchmark_out=results/bench_sampler.json --benchmark_out_format=json
@@ -34,11 +36,13 @@ void BM_ExactRender(benchmark::State& st) {
   const int level = static_cast<int>(st.range(0));
   const bool shaded = st.range(1) != 0;
   const int threads = static_cast<int>(st.range(2));
+  const bool bricks = st.range(3) != 0;
   tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(threads));
   const auto full = sloth();
   auto half = std::make_shared<const datasets::Volume>(datasets::compress_pairs(*full, 2));
   engine::SceneOptions so;
   so.shading.enabled = shaded;
+  so.gradient_bricks = bricks;
   const engine::Scene scene(engine::Camera::ortho_z(full->dims(), full->spacing()),
                             {{full, 1, "full"}, {half, 2, "z/2"}}, datasets::TransferFunction::sloth_default(), so);
   engine::SceneState state;
@@ -62,13 +66,17 @@ void BM_ExactRender(benchmark::State& st) {
   st.counters["samples"] = double(samples);
   st.counters["ns/sample"] = samples ? seconds * threads * 1e9 / (double(samples) * double(st.iterations())) : 0.0;
   st.SetLabel(std::string(level == 0 ? "full" : "z/2") + (shaded ? " shaded" : " unshaded") + " " +
-              std::to_string(threads) + (threads == 1 ? " thread" : " threads"));
+              std::to_string(threads) + (threads == 1 ? " thread" : " threads") +
+              (shaded ? bricks ? ", bricks" : ", six lookups" : ""));
 }
 
 void args(benchmark::internal::Benchmark* b) {
   for (int level : {0, 1})
-    for (int shaded : {1, 0})
-      for (int threads : {1, 2}) b->Args({level, shaded, threads});
+    for (int threads : {1, 2}) {
+      b->Args({level, 1, threads, 1});
+      b->Args({level, 1, threads, 0});
+      b->Args({level, 0, threads, 1});
+    }
 }
 
 }  // namespace
