@@ -11,6 +11,8 @@ usage: harness/plots.py table1 [DIR]     DIR/table1.csv + DIR/table1/*.png -> DI
                                           (DIR defaults to results/projection)
        harness/plots.py edits [DIR]      DIR/bench_edits.json (tests/bench/bench_edits) ->
                                           DIR/bench_edits.md and DIR/bench_edits.png
+       harness/plots.py sampler [DIR]    DIR/bench_sampler.json (tests/bench/bench_sampler) ->
+                                          DIR/bench_sampler.md and DIR/bench_sampler.png
 
 DIR defaults to results/ beside this script. Files are written to a
 temporary name first and renamed, so a failed plot leaves nothing behind.
@@ -335,9 +337,41 @@ def edits(d):
     save(fig, os.path.join(d, "bench_edits.png"))
 
 
+def sampler(d):
+    import json
+    with open(os.path.join(d, "bench_sampler.json")) as f:
+        data = json.load(f)
+    rows = []
+    for b in data["benchmarks"]:
+        if b.get("aggregate_name") != "median":
+            continue
+        rows.append((b["label"], b["real_time"], b["ns/sample"], int(b["samples"])))
+    ctx = data["context"]
+    md = ["# Microbenchmark of the sampler", "",
+          "`tests/bench/bench_sampler`: a whole exact render of the scale-1 sloth, ortho-z 128 x 197, one-voxel step, "
+          "at the full level and at z/2, 5 iterations x 3 repetitions, medians. ns per sample = wall time x threads / "
+          "samples (positions interpolated and classified), so rows with 1 and 2 threads compare. *bricks*: shading "
+          "from the gradient bricks; *six lookups*: the same sampler with `SceneOptions::gradient_bricks = false` "
+          "(central differences of six trilinear lookups per shaded sample). "
+          f"Machine: {ctx.get('num_cpus')} CPUs at {ctx.get('mhz_per_cpu')} MHz, {ctx.get('date')}.", "",
+          "| render | ms | ns per sample | samples |", "|---|---:|---:|---:|"]
+    for label, ms, ns, n in rows:
+        md.append(f"| {label} | {ms:.4g} | {ns:.4g} | {n} |")
+    tmp = os.path.join(d, "bench_sampler.md.tmp")
+    with open(tmp, "w") as f:
+        f.write("\n".join(md) + "\n")
+    os.replace(tmp, os.path.join(d, "bench_sampler.md"))
+    fig, ax = plt.subplots(figsize=(8, 0.35 * len(rows) + 1))
+    ax.barh([r[0] for r in rows][::-1], [r[2] for r in rows][::-1], color="tab:blue")
+    ax.set_xlabel("ns per sample (wall time x threads / samples)")
+    ax.grid(alpha=0.3, axis="x")
+    save(fig, os.path.join(d, "bench_sampler.png"))
+
+
 def main(argv):
     commands = {"table1": table1, "memory": memory, "error-time": error_time, "scaling": scaling,
-                "progressive": progressive, "projection": projection, "edits": edits}
+                "progressive": progressive, "projection": projection, "edits": edits,
+                "sampler": sampler}
     if len(argv) < 2 or argv[1] not in commands:
         print(__doc__, file=sys.stderr)
         return 2
