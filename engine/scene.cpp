@@ -307,6 +307,7 @@ namespace {
 struct ListSink {
   std::vector<Sample>& out;
   std::vector<double>* terms;
+  bool wants_terms() const { return terms != nullptr; }
   void add(const Sample& s, double term) {
     out.push_back(s);
     if (terms) terms->push_back(term);
@@ -321,7 +322,8 @@ struct ListSink {
 
 struct CompositeSink {
   ExactCompositor& c;
-  void add(const Sample& s, double term) { c.add(s, term); }
+  bool wants_terms() const { return false; }
+  void add(const Sample& s, double) { c.add(s); }
   void zero(std::uint32_t) {}
 };
 
@@ -331,6 +333,13 @@ template <class Sink>
 RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
                     double stop, Keep keep, Sink& sink, Counters& counters) const {
   auto zero = [&](std::uint32_t key) { sink.zero(key); };
+  // The transmittance is summed as log1p(-O) where the sink takes the
+  // terms (the virtual plane keeps them), else multiplied as the exact
+  // compositor does (no log1p per sample); either way the ray stops after
+  // the sample that brings it below exp(stop).
+  const bool logs = sink.wants_terms();
+  double transmittance = std::exp(log_t), pending = 0.0;
+  const double stop_t = std::exp(stop);
   const Ray ray = camera_.ray(x, y);
   if (!ray.hits()) return {from, false};
   bool refined = false;
@@ -410,10 +419,26 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     }
     if (visible) {
       ++counters.composited;
-      const double term = std::log1p(-s.opacity);
-      sink.add(s, term);
-      log_t += term;
-      if (log_t < stop) {
+      bool stops;
+      if (logs) {
+        const double term = std::log1p(-s.opacity);
+        sink.add(s, term);
+        log_t += term;
+        stops = log_t < stop;
+      } else {
+        sink.add(s, 0.0);
+        if (s.opacity >= 0x1p-40) {
+          transmittance *= 1.0 - s.opacity;
+        } else {
+          pending += std::log1p(-s.opacity);  // as ExactCompositor keeps tiny ones
+          if (pending <= -0x1p-20) {
+            transmittance *= std::exp(pending);
+            pending = 0.0;
+          }
+        }
+        stops = transmittance < stop_t;
+      }
+      if (stops) {
         ++counters.terminated;
         return {j + static_cast<std::uint32_t>(f), true};
       }

@@ -93,3 +93,26 @@ TEST(ToolMath, IntensifyFractionEdgeCases) {
   EXPECT_NEAR(intensify_fraction(0.2, 0.6), 0.5, 1e-15);
   EXPECT_EQ(refine_fractions(std::vector<double>{0.0, 0.0})[0], 0.0);
 }
+
+// The opacity and the transmittance are two sums: neither loses digits to
+// the other. Opacities too small to change 1 - O in double (1e-17) are
+// collected in the log domain and still add up; a long chain of moderate
+// ones multiplies to the closed form; T + alpha = 1 to the rounding of n
+// sums (the log-transmittance form did no better).
+TEST(ExactCompositor, TinyOpacityChainsKeepTheirDigits) {
+  struct Case {
+    double o;
+    int n;
+  };
+  for (const Case k : {Case{1e-17, 1000000}, Case{3e-13, 200000}, Case{1e-7, 10000000}, Case{0.02, 5000}}) {
+    ExactCompositor c;
+    for (int i = 0; i < k.n; ++i) c.add(glm::dvec3(0.5), k.o);
+    const double log_t = k.n * std::log1p(-k.o);
+    const double alpha = -std::expm1(log_t);
+    EXPECT_NEAR(c.alpha(), alpha, 1e-9 * alpha + 1e-300) << k.o << " x " << k.n;
+    EXPECT_NEAR(c.transmittance(), std::exp(log_t), 1e-9 * std::exp(log_t) + 1e-300) << k.o << " x " << k.n;
+    EXPECT_NEAR(c.colour().g, 0.5 * alpha, 1e-9 * alpha + 1e-300) << k.o << " x " << k.n;
+    // Each sum rounds about once per sample.
+    EXPECT_NEAR(c.alpha() + c.transmittance(), 1.0, 4.0 * k.n * 0x1p-53 + 1e-15) << k.o << " x " << k.n;
+  }
+}
