@@ -348,8 +348,9 @@ def sampler(d):
         rows.append((b["label"], b["real_time"], b["ns/sample"], int(b["samples"])))
     ctx = data["context"]
     md = ["# Microbenchmark of the sampler", "",
-          "`tests/bench/bench_sampler`: a whole exact render of the scale-1 sloth, ortho-z 128 x 197, one-voxel step, "
-          "at the full level and at z/2, 5 iterations x 3 repetitions, medians. ns per sample = wall time x threads / "
+          "`tests/bench/bench_sampler`: a whole first render (a new renderer each time) of the scale-1 sloth, "
+          "ortho-z 128 x 197, one-voxel step, at the full level and at z/2, by exact and, on the same sampler, by vp "
+          "(K = 8: what the plane's fill adds to the walk), 5 iterations x 3 repetitions, medians. ns per sample = wall time x threads / "
           "samples (positions interpolated and classified), so rows with 1 and 2 threads compare. *bricks*: shading "
           "from the gradient bricks; *six lookups*: the same sampler with `SceneOptions::gradient_bricks = false` "
           "(central differences of six trilinear lookups per shaded sample). "

@@ -1,5 +1,7 @@
 // Microbenchmark of the sampler every renderer shares (engine/scene.h): ns
-// per volume sample of a whole exact render of the scale-1 sloth, ortho-z,
+// per volume sample of a whole first render (a new renderer each iteration)
+// of the scale-1 sloth by exact, and by vp at K = 8 on the same sampler
+// (what the plane's fill adds), ortho-z,
 // one-voxel step, at the full level and at z/2, shaded and unshaded, on 1
 // and 2 threads, with the gradient bricks and without them (six trilinear
 // lookups per shaded sample, SceneOptions::gradient_bricks = false), side by
@@ -32,7 +34,7 @@ std::shared_ptr<const datasets::Volume> sloth() {
   return v;
 }
 
-void BM_ExactRender(benchmark::State& st) {
+void render_bench(benchmark::State& st, engine::Method method) {
   const int level = static_cast<int>(st.range(0));
   const bool shaded = st.range(1) != 0;
   const int threads = static_cast<int>(st.range(2));
@@ -47,7 +49,7 @@ void BM_ExactRender(benchmark::State& st) {
                             {{full, 1, "full"}, {half, 2, "z/2"}}, datasets::TransferFunction::sloth_default(), so);
   engine::SceneState state;
   state.base = level;
-  auto r = engine::make_renderer(engine::Method::exact, scene, state, {});
+  auto r = engine::make_renderer(method, scene, state, {});
   std::uint64_t samples = 0;
   double seconds = 0.0;
   {
@@ -56,8 +58,10 @@ void BM_ExactRender(benchmark::State& st) {
   }
   for (auto _ : st) {
     engine::Counters c;
+    // A fresh renderer each time, as a first render (vp's plane is new).
+    auto fresh = engine::make_renderer(method, scene, state, {});
     const auto t0 = std::chrono::steady_clock::now();
-    r->render(c);
+    fresh->render(c);
     const double dt = std::chrono::duration<double>(std::chrono::steady_clock::now() - t0).count();
     st.SetIterationTime(dt);
     seconds += dt;
@@ -65,7 +69,7 @@ void BM_ExactRender(benchmark::State& st) {
   }
   st.counters["samples"] = double(samples);
   st.counters["ns/sample"] = samples ? seconds * threads * 1e9 / (double(samples) * double(st.iterations())) : 0.0;
-  st.SetLabel(std::string(level == 0 ? "full" : "z/2") + (shaded ? " shaded" : " unshaded") + " " +
+  st.SetLabel(std::string(engine::method_name(method)) + " " + (level == 0 ? "full" : "z/2") + (shaded ? " shaded" : " unshaded") + " " +
               std::to_string(threads) + (threads == 1 ? " thread" : " threads") +
               (shaded ? bricks ? ", bricks" : ", six lookups" : ""));
 }
@@ -79,8 +83,18 @@ void args(benchmark::internal::Benchmark* b) {
     }
 }
 
+void BM_ExactRender(benchmark::State& st) { render_bench(st, engine::Method::exact); }
+// The virtual plane's first render (K = 8) on the same sampler: what the
+// plane adds to the walk.
+void BM_VpRender(benchmark::State& st) { render_bench(st, engine::Method::vp); }
+
+void vp_args(benchmark::internal::Benchmark* b) {
+  for (int level : {0, 1}) b->Args({level, 1, 2, 1});
+}
+
 }  // namespace
 
+BENCHMARK(BM_VpRender)->Apply(vp_args)->Unit(benchmark::kMillisecond)->UseManualTime()->Iterations(5)->Repetitions(3)->ReportAggregatesOnly(true);
 BENCHMARK(BM_ExactRender)->Apply(args)->Unit(benchmark::kMillisecond)->UseManualTime()->Iterations(5)->Repetitions(3)->ReportAggregatesOnly(true);
 
 BENCHMARK_MAIN();
