@@ -4,6 +4,7 @@
 // never crash, hang or leak.
 #pragma once
 
+#include <cmath>
 #include <cstddef>
 #include <cstdint>
 #include <cstdio>
@@ -12,6 +13,10 @@
 #include <string>
 #include <fcntl.h>
 #include <unistd.h>
+
+#include <glm/vec3.hpp>
+
+#include "datasets/volume.h"
 
 namespace vplane_fuzz {
 
@@ -57,5 +62,44 @@ class StderrCapture {
   std::string path_;
   int saved_ = -1;
 };
+
+// Traps if a library printed anything while `capture` was alive.
+inline void check_silent(StderrCapture& capture) {
+  const std::string printed = capture.printed();
+  if (!printed.empty()) {
+    std::fprintf(stderr, "the reader printed to stderr: %s\n", printed.substr(0, 500).c_str());
+    __builtin_trap();
+  }
+}
+
+// [lo, hi] of an integer type name ("u8" ... "i32"), or false for a float type.
+inline bool integer_range(const std::string& type, double& lo, double& hi) {
+  if (type == "u8") return lo = 0, hi = 255, true;
+  if (type == "i8") return lo = -128, hi = 127, true;
+  if (type == "u16") return lo = 0, hi = 65535, true;
+  if (type == "i16") return lo = -32768, hi = 32767, true;
+  if (type == "u32") return lo = 0, hi = 4294967296.0, true;  // 2^32 - 1 rounds up as a float
+  if (type == "i32") return lo = -2147483648.0, hi = 2147483648.0, true;
+  return false;
+}
+
+// What a volume that read without error must satisfy against its own
+// header: its dims and spacing, finite positive spacing, finite voxels (the
+// default policy refuses others) and, when `integers` names an integer type
+// whose values are stored unscaled, every voxel an integer in its range.
+// Traps otherwise.
+inline void check_read(const vplane::datasets::Volume& v, const vplane::datasets::Dims& dims,
+                       const glm::dvec3& spacing, const std::string& integers) {
+  if (v.dims() != dims || v.spacing() != spacing) __builtin_trap();
+  if (v.dims().count() != static_cast<std::int64_t>(v.size())) __builtin_trap();
+  for (int a = 0; a < 3; ++a)
+    if (!std::isfinite(v.spacing()[a]) || !(v.spacing()[a] > 0)) __builtin_trap();
+  double lo = 0, hi = 0;
+  const bool exact = integer_range(integers, lo, hi);
+  for (float f : v.data()) {
+    if (!std::isfinite(f)) __builtin_trap();
+    if (exact && (f < lo || f > hi || f != std::nearbyint(f))) __builtin_trap();
+  }
+}
 
 }  // namespace vplane_fuzz

@@ -15,21 +15,6 @@
 #include "datasets/volume_io.h"
 #include "tests/fuzz/fuzz_common.h"
 
-namespace {
-
-// [lo, hi] of an integer type name, or false for a float type.
-bool integer_range(const std::string& type, double& lo, double& hi) {
-  if (type == "u8") return lo = 0, hi = 255, true;
-  if (type == "i8") return lo = -128, hi = 127, true;
-  if (type == "u16") return lo = 0, hi = 65535, true;
-  if (type == "i16") return lo = -32768, hi = 32767, true;
-  if (type == "u32") return lo = 0, hi = 4294967296.0, true;  // 2^32 - 1 rounds up as a float
-  if (type == "i32") return lo = -2147483648.0, hi = 2147483648.0, true;
-  return false;
-}
-
-}  // namespace
-
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
   static const std::string nii = vplane_fuzz::scratch_path(".nii");
   static const std::string gz = vplane_fuzz::scratch_path(".nii.gz");
@@ -42,23 +27,10 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
   try {
     const auto v = vplane::datasets::read_volume(file);
     const auto h = vplane::datasets::read_nifti_header(file);
-    if (v.dims() != h.dims || v.spacing() != h.spacing) __builtin_trap();
-    if (v.dims().count() != static_cast<std::int64_t>(v.size())) __builtin_trap();
-    for (int a = 0; a < 3; ++a)
-      if (!std::isfinite(v.spacing()[a]) || !(v.spacing()[a] > 0)) __builtin_trap();
-    double lo = 0, hi = 0;
-    const bool exact = h.scl_slope == 0 && integer_range(h.type, lo, hi);
-    for (float f : v.data()) {
-      if (!std::isfinite(f)) __builtin_trap();
-      if (exact && (f < lo || f > hi || f != std::nearbyint(f))) __builtin_trap();
-    }
+    vplane_fuzz::check_read(v, h.dims, h.spacing, h.scl_slope == 0 ? h.type : std::string());
     vplane::datasets::precheck_volume(file);  // what reads must also pass the precheck
   } catch (const vplane::datasets::InputError&) {
   }
-  const std::string printed = capture.printed();
-  if (!printed.empty()) {
-    std::fprintf(stderr, "the reader printed to stderr: %s\n", printed.substr(0, 500).c_str());
-    __builtin_trap();
-  }
+  vplane_fuzz::check_silent(capture);
   return 0;
 }
