@@ -4,6 +4,7 @@
 #include <algorithm>
 #include <cmath>
 #include <memory>
+#include <stdexcept>
 
 #include <OpenImageIO/imageio.h>
 #include <glm/common.hpp>
@@ -36,8 +37,13 @@ void write_image(const std::string& path, int width, int height, const std::vect
 }
 
 ImageError image_error(const std::vector<glm::vec4>& a, const std::vector<glm::vec4>& b) {
+  // Images of different sizes have no error to speak of: comparing the
+  // shorter prefix would report a number for the wrong pixels.
+  if (a.size() != b.size())
+    throw std::invalid_argument("image error: images of " + std::to_string(a.size()) + " and " +
+                                std::to_string(b.size()) + " pixels");
   ImageError e;
-  const std::size_t n = std::min(a.size(), b.size());
+  const std::size_t n = a.size();
   double sum = 0.0;
   for (std::size_t i = 0; i < n; ++i)
     for (int c = 0; c < 4; ++c) {

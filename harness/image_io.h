@@ -17,6 +17,8 @@ struct ImageError {
   double rmse = 0.0;     // over all RGBA channels
   double max_abs = 0.0;  // largest channel difference
 };
+// Over every pixel of two images of the same size; std::invalid_argument
+// for images of different sizes.
 ImageError image_error(const std::vector<glm::vec4>& a, const std::vector<glm::vec4>& b);
 
 // |a - b| per channel, scaled by `gain` and clamped, alpha 1: to look at.

@@ -22,21 +22,27 @@ TargetChoice choose_for_target(double rmse, const std::string& file, const std::
     throw datasets::InputError(file, "not a model file written by vplane error-time");
   }
   if (!j.contains(phantom)) throw datasets::InputError(file, "has no model for phantom '" + phantom + "'");
-  const auto& m = j[phantom];
+  const nlohmann::json& m = j.at(phantom);
   Fit time, error;
+  double voxels_model = 1.0;
+  // at() throws on a missing key (const operator[] would be undefined).
   try {
-    time.value = {m["time"]["a"].get<double>(), m["time"]["b"].get<double>(), m["time"]["c"].get<double>()};
-    error.value = {m["error"]["d"].get<double>(), m["error"]["p"].get<double>(), m["error"]["e"].get<double>(),
-                   m["error"]["q"].get<double>()};
+    const nlohmann::json &t = m.at("time"), &e = m.at("error");
+    time.value = {t.at("a").get<double>(), t.at("b").get<double>(), t.at("c").get<double>()};
+    error.value = {e.at("d").get<double>(), e.at("p").get<double>(), e.at("e").get<double>(), e.at("q").get<double>()};
+    const nlohmann::json& dims_model = m.at("dims");
+    if (!dims_model.is_array() || dims_model.size() != 3)
+      throw datasets::InputError(file, "model for '" + phantom + "' has no dims [x, y, z]");
+    for (const auto& d : dims_model) voxels_model *= d.get<double>();
   } catch (const nlohmann::json::exception&) {
     throw datasets::InputError(file, "model for '" + phantom + "' is incomplete (a fit did not converge?)");
   }
+  if (!(voxels_model > 0.0) || !std::isfinite(voxels_model))
+    throw datasets::InputError(file, "model for '" + phantom + "' has dims that are not positive");
   for (double v : time.value)
     if (!std::isfinite(v)) throw datasets::InputError(file, "model for '" + phantom + "' has a non-finite time parameter");
   for (double v : error.value)
     if (!std::isfinite(v)) throw datasets::InputError(file, "model for '" + phantom + "' has a non-finite error parameter");
-  double voxels_model = 1.0;
-  for (const auto& d : m["dims"]) voxels_model *= d.get<double>();
   const double scale = double(dims.count()) / voxels_model;
   const double samples_h = m.value("samples_times_h", 0.0) * scale;
   TargetChoice best, most_accurate;

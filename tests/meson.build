@@ -12,6 +12,11 @@ test_modules = {
   'progressive' : {'sources' : files('test_progressive.cpp'), 'deps' : [engine_dep]},
   'splat' : {'sources' : files('test_splat.cpp'), 'deps' : [engine_dep]},
   'octree' : {'sources' : files('test_octree.cpp'), 'deps' : [octree_dep]},
+  # Harness pieces behind every published number (the harness is a program:
+  # its sources are compiled in here).
+  'harness' : {'sources' : files('test_harness.cpp', '../harness/image_io.cpp', '../harness/target.cpp',
+                                 '../harness/fit.cpp'),
+               'deps' : [datasets_dep, oiio_dep, ceres_dep, json_dep, glm_dep]},
 }
 # Every test knows the source tree (shipped data files), and sanitizer
 # builds (-Db_sanitize=address,undefined) fail on any report but the

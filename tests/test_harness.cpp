@@ -1,0 +1,102 @@
+// Unit tests of harness pieces that every published number goes through:
+// image_error (every rmse in results/) and the model reader behind
+// `render --target-rmse` (harness/target.cpp).
+#include <gtest/gtest.h>
+
+#include <unistd.h>
+
+#include <cmath>
+#include <filesystem>
+#include <fstream>
+#include <stdexcept>
+#include <string>
+#include <vector>
+
+#include "datasets/error.h"
+#include "harness/image_io.h"
+#include "harness/target.h"
+
+namespace fs = std::filesystem;
+using namespace vplane;
+
+TEST(ImageError, KnownDifferencesGiveTheirRmseAndMaximum) {
+  const std::size_t n = 50;
+  std::vector<glm::vec4> a(n, glm::vec4(0.25f)), b = a;
+  EXPECT_EQ(harness::image_error(a, b).rmse, 0.0);
+  EXPECT_EQ(harness::image_error(a, b).max_abs, 0.0);
+  // One channel of one pixel off by 0.5: rmse = sqrt(0.25 / (4 n)).
+  b[7].g += 0.5f;
+  auto e = harness::image_error(a, b);
+  EXPECT_NEAR(e.rmse, std::sqrt(0.25 / (4.0 * n)), 1e-12);
+  EXPECT_NEAR(e.max_abs, 0.5, 1e-7);
+  // Symmetric, and every channel counts (alpha too).
+  EXPECT_EQ(harness::image_error(b, a).rmse, e.rmse);
+  b[30].a -= 0.25f;
+  e = harness::image_error(a, b);
+  EXPECT_NEAR(e.rmse, std::sqrt((0.25 + 0.0625) / (4.0 * n)), 1e-9);
+  // Every pixel off by d: rmse d.
+  std::vector<glm::vec4> c(n, glm::vec4(0.25f + 0.125f));
+  EXPECT_NEAR(harness::image_error(a, c).rmse, 0.125, 1e-7);
+  EXPECT_EQ(harness::image_error({}, {}).rmse, 0.0);
+}
+
+TEST(ImageError, ImagesOfDifferentSizesAreRefused) {
+  const std::vector<glm::vec4> a(10, glm::vec4(0.0f)), b(11, glm::vec4(0.0f));
+  EXPECT_THROW(harness::image_error(a, b), std::invalid_argument);
+  EXPECT_THROW(harness::image_error(b, a), std::invalid_argument);
+}
+
+namespace {
+
+struct ModelFile {
+  fs::path path = fs::temp_directory_path() / ("vplane_test_model_" + std::to_string(::getpid()) + ".json");
+  explicit ModelFile(const std::string& text) { std::ofstream(path) << text; }
+  ~ModelFile() { fs::remove(path); }
+};
+
+const char* const good_model = R"({"sloth": {
+  "time": {"a": 0.01, "b": 1e-6, "c": 1e-9},
+  "error": {"d": 0.5, "p": 1.0, "e": 0.01, "q": 1.0},
+  "dims": [128, 197, 128], "samples_times_h": 3e6}})";
+
+}  // namespace
+
+// A model missing a key, or with unusable dims, is one InputError naming
+// the file, whatever is missing (not undefined behaviour).
+TEST(TargetModel, IncompleteModelsAreInputErrors) {
+  const std::vector<std::string> bad = {
+      R"({"other": {}})",
+      R"({"sloth": {}})",
+      R"({"sloth": {"time": {"a": 1, "b": 1, "c": 1}, "dims": [1, 1, 1]}})",
+      R"({"sloth": {"time": {"a": 1, "b": 1}, "error": {"d": 1, "p": 1, "e": 1, "q": 1}, "dims": [1, 1, 1]}})",
+      R"({"sloth": {"time": {"a": 1, "b": 1, "c": 1}, "error": {"d": 1, "p": 1, "e": 1, "q": 1}}})",
+      R"({"sloth": {"time": {"a": 1, "b": 1, "c": 1}, "error": {"d": 1, "p": 1, "e": 1, "q": 1}, "dims": [1, 1]}})",
+      R"({"sloth": {"time": {"a": 1, "b": 1, "c": 1}, "error": {"d": 1, "p": 1, "e": 1, "q": 1}, "dims": [1, 0, 1]}})",
+      R"({"sloth": {"time": {"a": "x", "b": 1, "c": 1}, "error": {"d": 1, "p": 1, "e": 1, "q": 1}, "dims": [1, 1, 1]}})",
+      R"(not json)",
+  };
+  for (const std::string& text : bad) {
+    const ModelFile f(text);
+    try {
+      harness::choose_for_target(0.01, f.path.string(), "sloth", {128, 197, 128}, 0.25);
+      ADD_FAILURE() << "accepted: " << text;
+    } catch (const datasets::InputError& e) {
+      EXPECT_NE(std::string(e.what()).find(f.path.string()), std::string::npos) << e.what();
+    }
+  }
+}
+
+// The choice is the cheapest predicted to meet the target when one is, and
+// a tighter target never gets a cheaper choice.
+TEST(TargetModel, ChoiceMeetsTheTargetAndTighterCostsMore) {
+  const ModelFile f(good_model);
+  double last_seconds = 0.0;
+  for (double rmse : {0.5, 0.1, 0.05, 0.02, 0.01, 0.005}) {
+    const auto c = harness::choose_for_target(rmse, f.path.string(), "sloth", {128, 197, 128}, 0.25);
+    if (!c.feasible) continue;
+    EXPECT_LE(c.predicted_rmse, rmse);
+    EXPECT_GE(c.predicted_seconds, last_seconds) << rmse;
+    last_seconds = c.predicted_seconds;
+  }
+  EXPECT_GT(last_seconds, 0.0) << "no target was feasible under the test model";
+}
