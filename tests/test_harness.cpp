@@ -13,6 +13,7 @@
 #include <vector>
 
 #include "datasets/error.h"
+#include "harness/fit.h"
 #include "harness/image_io.h"
 #include "harness/target.h"
 
@@ -99,4 +100,49 @@ TEST(TargetModel, ChoiceMeetsTheTargetAndTighterCostsMore) {
     last_seconds = c.predicted_seconds;
   }
   EXPECT_GT(last_seconds, 0.0) << "no target was feasible under the test model";
+}
+
+// The Ceres fits recover the parameters of data made from their own models
+// (exactly, and with 2 % multiplicative noise), and their predictions are
+// the model formulas.
+TEST(Fits, TimeAndErrorModelsRecoverKnownParameters) {
+  const double a = 0.004, b = 2e-5, c = 3e-8;
+  const double d = 0.4, p = 1.0, e = 0.02, q = 1.5;
+  std::vector<double> ks, samples, secs, hs, errs;
+  std::uint32_t seed = 12345;
+  auto noise = [&] {  // +-2 %, deterministic
+    seed = seed * 1664525u + 1013904223u;
+    return 1.0 + 0.04 * (double(seed >> 8) / double(1u << 24) - 0.5);
+  };
+  for (int pass = 0; pass < 2; ++pass) {
+    ks.clear(), samples.clear(), secs.clear(), hs.clear(), errs.clear();
+    for (double k : {2.0, 4.0, 8.0, 16.0, 32.0})
+      for (double s : {1e5, 4e5, 1.6e6}) {
+        ks.push_back(k);
+        samples.push_back(s);
+        secs.push_back((a + b * k * k + c * s) * (pass ? noise() : 1.0));
+      }
+    std::vector<double> ek;
+    for (double k : {2.0, 4.0, 8.0, 16.0, 32.0})
+      for (double h : {0.25, 0.5, 1.0, 2.0}) {
+        ek.push_back(k);
+        hs.push_back(h);
+        errs.push_back((d * std::pow(k, -p) + e * std::pow(h, q)) * (pass ? noise() : 1.0));
+      }
+    const harness::Fit t = harness::fit_time(ks, samples, secs);
+    const harness::Fit f = harness::fit_error(ek, hs, errs);
+    ASSERT_TRUE(t.converged);
+    ASSERT_TRUE(f.converged);
+    const double tol = pass ? 0.15 : 1e-4;  // relative
+    EXPECT_NEAR(t.value[0], a, tol * a);
+    EXPECT_NEAR(t.value[1], b, tol * b);
+    EXPECT_NEAR(t.value[2], c, tol * c);
+    EXPECT_NEAR(f.value[0], d, tol * d);
+    EXPECT_NEAR(f.value[1], p, tol * p);
+    EXPECT_NEAR(f.value[2], e, tol * e);
+    EXPECT_NEAR(f.value[3], q, tol * q);
+    EXPECT_NEAR(harness::predict_time(t, 8.0, 4e5), t.value[0] + t.value[1] * 64.0 + t.value[2] * 4e5, 1e-15);
+    EXPECT_NEAR(harness::predict_error(f, 8.0, 0.5),
+                f.value[0] * std::pow(8.0, -f.value[1]) + f.value[2] * std::pow(0.5, f.value[3]), 1e-15);
+  }
 }
