@@ -338,7 +338,7 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   // compositor does (no log1p per sample); either way the ray stops after
   // the sample that brings it below exp(stop).
   const bool logs = sink.wants_terms();
-  double transmittance = std::exp(log_t), pending = 0.0;
+  Transmittance transmittance(std::exp(log_t));
   const double stop_t = std::exp(stop);
   const Ray ray = camera_.ray(x, y);
   if (!ray.hits()) return {from, false};
@@ -427,16 +427,8 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
         stops = log_t < stop;
       } else {
         sink.add(s, 0.0);
-        if (s.opacity >= 0x1p-40) {
-          transmittance *= 1.0 - s.opacity;
-        } else {
-          pending += std::log1p(-s.opacity);  // as ExactCompositor keeps tiny ones
-          if (pending <= -0x1p-20) {
-            transmittance *= std::exp(pending);
-            pending = 0.0;
-          }
-        }
-        stops = transmittance < stop_t;
+        transmittance.absorb(s.opacity);
+        stops = transmittance.value() < stop_t;
       }
       if (stops) {
         ++counters.terminated;
