@@ -19,7 +19,7 @@ struct VirtualPlane::Impl {
   PlaneConfig config;
   SearchPath path;
 
-  virtual std::size_t fill(int x, int y, std::span<const Sample> s, std::span<const double> terms) = 0;
+  virtual std::size_t fill(int x, int y, std::span<const Sample> s) = 0;
   virtual EditStats set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> e) = 0;
   virtual EditStats set_opacities_at(int x, int y, std::span<const std::pair<std::size_t, double>> e) = 0;
   virtual EditStats refine(int x, int y, std::span<const Replacement> r) = 0;
@@ -34,7 +34,7 @@ struct VirtualPlane::Impl {
   virtual glm::vec4 pixel(int x, int y) const = 0;
   virtual bool allocated(int x, int y) const = 0;
   virtual int filled(int x, int y) const = 0;
-  virtual double log_t(int x, int y) const = 0;
+  virtual double transmittance(int x, int y) const = 0;
   virtual std::span<const SampleRecord> samples(int x, int y) const = 0;
   virtual std::int64_t cell_owner(int x, int y, int c) const = 0;
   virtual PlaneBytes bytes() const = 0;

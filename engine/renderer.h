@@ -191,16 +191,16 @@ Bytes plane_bytes(const VirtualPlane* plane, const std::vector<RayEnd>& ends);
 
 // Resumable rays on a virtual plane (vp, splat-vp): a ray that stopped by
 // early termination at `end` is continued if its pixel's transmittance is
-// back above the scene's threshold; walk(from, log_t, out) appends the
-// samples from key `from` on and returns where the ray stops now.
+// back at or above stop_t; walk(from, t, out) appends the samples from key
+// `from` on, the transmittance so far t, and returns where the ray stops now.
 template <class Walk>
-void continue_reopened(VirtualPlane& plane, RayEnd& end, int x, int y, double stop_log_t, Counters& c, Walk&& walk);
+void continue_reopened(VirtualPlane& plane, RayEnd& end, int x, int y, double stop_t, Counters& c, Walk&& walk);
 // A refinement's result at one pixel: the coarse samples replaced, the fine
 // samples of segments the pixel held nothing for inserted, the ray
 // continued if it reopened. False (nothing done) when both lists are empty.
 template <class Walk>
 bool apply_refinement(VirtualPlane& plane, int x, int y, std::span<const Replacement> reps,
-                      std::span<const Sample> added, RayEnd& end, double stop_log_t, Counters& c, Walk&& walk);
+                      std::span<const Sample> added, RayEnd& end, double stop_t, Counters& c, Walk&& walk);
 
 }  // namespace vplane::engine
 

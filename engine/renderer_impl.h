@@ -68,13 +68,13 @@ void Renderer::refine_listed(std::span<const std::uint32_t> pixels, int level, C
 }
 
 template <class Walk>
-void continue_reopened(VirtualPlane& plane, RayEnd& end, int x, int y, double stop_log_t, Counters& c, Walk&& walk) {
+void continue_reopened(VirtualPlane& plane, RayEnd& end, int x, int y, double stop_t, Counters& c, Walk&& walk) {
   if (!end.terminated) return;
-  const double log_t = plane.log_transmittance(x, y);
-  if (log_t < stop_log_t) return;
+  const double t = plane.transmittance(x, y);
+  if (t < stop_t) return;
   thread_local std::vector<Sample> s;
   s.clear();
-  end = walk(end.next, log_t, s);
+  end = walk(end.next, t, s);
   ++c.continued;
   if (!s.empty()) c.cells_written += plane.fill(x, y, s);
 }
@@ -88,7 +88,7 @@ inline void note_dropped(const EditStats& st, RayEnd& end) {
 
 template <class Walk>
 bool apply_refinement(VirtualPlane& plane, int x, int y, std::span<const Replacement> reps,
-                      std::span<const Sample> added, RayEnd& end, double stop_log_t, Counters& c, Walk&& walk) {
+                      std::span<const Sample> added, RayEnd& end, double stop_t, Counters& c, Walk&& walk) {
   if (reps.empty() && added.empty()) return false;
   if (!reps.empty()) {
     const EditStats st = plane.refine(x, y, reps);
@@ -101,7 +101,7 @@ bool apply_refinement(VirtualPlane& plane, int x, int y, std::span<const Replace
     note_dropped(st, end);
   }
   ++c.pixels;
-  continue_reopened(plane, end, x, y, stop_log_t, c, walk);
+  continue_reopened(plane, end, x, y, stop_t, c, walk);
   return true;
 }
 

@@ -9,8 +9,8 @@
 //
 //  * carry policy: after an edit at sample a the counts behind it are
 //    round(N (1 - T_j)) differences again. The pass starts at the first
-//    selected sample (no work in front of it: the prefix sums of log1p(-O)
-//    are kept per record) and stops where nothing behind can change: the
+//    selected sample (no work in front of it: the prefix transmittances
+//    T_j are kept per record, products of (1 - O), no log1p) and stops where nothing behind can change: the
 //    net full before and after the edit, or an unchanged prefix past the
 //    last edited sample. With PlaneConfig::stop_at_full it also stops where
 //    the edited net fills up, dropping the samples behind (they own no
@@ -19,7 +19,7 @@
 //    the cells in play), so the same records carry them; its own early
 //    exits are the pool running dry and the last owning sample.
 //
-// Each pixel is one contiguous block (header, records, prefix sums) taken
+// Each pixel is one contiguous block (header, records, prefix products) taken
 // from the plane's arena by bumping a pointer, so neither an edit nor a
 // refinement calls the heap (a chunk is taken every 64 KiB to 4 MiB).
 // "Cells written" counts the path positions whose owner changed.
@@ -33,6 +33,8 @@
 #include <new>
 #include <stdexcept>
 
+#include <sys/mman.h>
+
 #include "engine/plane_impl.h"
 #include "engine/tool_math.h"
 
@@ -45,6 +47,79 @@ using plane_detail::record;
 // The slot of a record that has no run yet (spliced in by a refinement).
 constexpr std::uint16_t fresh = plane_detail::no_slot;
 
+// The memory of planes: chunks of 64 KiB to 4 MiB. Chunks of 2 MiB and
+// more are mapped on a 2 MiB boundary with MADV_HUGEPAGE, so that a fresh
+// chunk's first touch costs one fault per 2 MiB instead of one per 4 KiB
+// page. The chunks of a plane that goes are kept (up to `keep` bytes) for
+// the next plane, as a re-render or the next render of a session would
+// take them: measured, the first touch of fresh memory was a third of the
+// fill of a first render (see results/README.md for both numbers).
+struct Chunk {
+  std::byte* mem;
+  std::size_t size;
+  bool mapped;  // mmap'd rather than new[]
+};
+
+class ChunkCache {
+ public:
+  static constexpr std::size_t keep = std::size_t(512) << 20;
+  static ChunkCache& instance() {
+    static ChunkCache* c = new ChunkCache;  // never destroyed: planes may outlive statics
+    return *c;
+  }
+  Chunk take(std::size_t size) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      for (std::size_t i = free_.size(); i-- > 0;)
+        if (free_[i].size == size) {
+          const Chunk c = free_[i];
+          free_[i] = free_.back();
+          free_.pop_back();
+          held_ -= size;
+          return c;
+        }
+    }
+    return obtain(size);
+  }
+  void give(const Chunk& c) {
+    {
+      std::lock_guard<std::mutex> lock(mutex_);
+      if (held_ + c.size <= keep) {
+        free_.push_back(c);
+        held_ += c.size;
+        return;
+      }
+    }
+    release(c);
+  }
+
+ private:
+  static constexpr std::size_t huge = std::size_t(2) << 20;
+  static Chunk obtain(std::size_t size) {
+    if (size >= huge && size % huge == 0) {
+      void* p = mmap(nullptr, size + huge, PROT_READ | PROT_WRITE, MAP_PRIVATE | MAP_ANONYMOUS, -1, 0);
+      if (p != MAP_FAILED) {
+        auto* raw = static_cast<std::byte*>(p);
+        const std::size_t lead = (huge - reinterpret_cast<std::uintptr_t>(raw) % huge) % huge;
+        if (lead) munmap(raw, lead);
+        if (huge - lead) munmap(raw + lead + size, huge - lead);
+        madvise(raw + lead, size, MADV_HUGEPAGE);
+        return {raw + lead, size, true};
+      }
+    }
+    return {new std::byte[size], size, false};
+  }
+  static void release(const Chunk& c) {
+    if (c.mapped)
+      munmap(c.mem, c.size);
+    else
+      delete[] c.mem;
+  }
+  std::mutex mutex_;
+  std::vector<Chunk> free_;
+  std::size_t held_ = 0;
+};
+
 // Blocks taken by bumping a pointer through chunks, each thread through a
 // chunk of its own (no shared counter on the way); a chunk is never given
 // back before the plane goes, a block that moves is left dead.
@@ -54,20 +129,22 @@ class Arena {
   Arena(const Arena&) = delete;
   Arena& operator=(const Arena&) = delete;
   ~Arena() {
-    for (const Chunk& c : chunks_) delete[] c.mem;
+    for (const Chunk& c : chunks_) ChunkCache::instance().give(c);
   }
 
   void* allocate(std::size_t n) {
     n = (n + 15) & ~std::size_t(15);
     Local& l = local();
     if (l.arena != id_ || std::size_t(l.end - l.at) < n) {
-      // A thread's chunks in this arena double from 64 KiB to 4 MiB, so a
-      // thread that allocates once (a continued ray) takes little.
+      // A thread's chunks in this arena grow 4 x from 64 KiB to 4 MiB, so
+      // a thread that allocates once (a continued ray) takes little, and a
+      // whole render reaches the huge-page chunks.
       const std::size_t last = l.arena == id_ ? l.size : 0;
-      const std::size_t size = std::max(n, std::clamp<std::size_t>(2 * last, std::size_t(64) << 10, std::size_t(4) << 20));
+      const std::size_t size = std::max(n, std::clamp<std::size_t>(4 * last, std::size_t(64) << 10, std::size_t(4) << 20));
+      const Chunk c = ChunkCache::instance().take(size);
       std::lock_guard<std::mutex> lock(mutex_);
-      chunks_.push_back({new std::byte[size], size});
-      l = {id_, chunks_.back().mem, chunks_.back().mem + size, size};
+      chunks_.push_back(c);
+      l = {id_, c.mem, c.mem + c.size, c.size};
     }
     void* p = l.at;
     l.at += n;
@@ -81,10 +158,6 @@ class Arena {
   }
 
  private:
-  struct Chunk {
-    std::byte* mem;
-    std::size_t size;
-  };
   struct Local {
     std::uint64_t arena = 0;  // which arena the chunk below belongs to
     std::byte* at = nullptr;
@@ -104,7 +177,8 @@ class Arena {
   std::vector<Chunk> chunks_;
 };
 
-// One pixel: this header, then `cap` records, then `cap` prefix sums.
+// One pixel: this header, then `cap` records, then `cap` prefix
+// transmittances (24 bytes a sample).
 struct Block {
   std::uint32_t size = 0, cap = 0;
   std::uint64_t classes = 0;  // bit (class & 63) of every record held: O(1) rejection
@@ -112,29 +186,19 @@ struct Block {
 
   SampleRecord* recs() { return reinterpret_cast<SampleRecord*>(this + 1); }
   const SampleRecord* recs() const { return reinterpret_cast<const SampleRecord*>(this + 1); }
-  // logs()[j] = sum of log1p(-O_i) over i <= j, summed in order; terms()[j]
-  // = log1p(-O_j), so that a pass recomputes only the edited samples'.
-  double* logs() { return reinterpret_cast<double*>(recs() + cap); }
-  const double* logs() const { return reinterpret_cast<const double*>(recs() + cap); }
-  double* terms() { return logs() + cap; }
-  const double* terms() const { return logs() + cap; }
-  double log_t() const { return size ? logs()[size - 1] : 0.0; }
+  // trans()[j] = prod of (1 - O_i) over i <= j, multiplied in order
+  // (engine::absorb): a pass recomputes them from the first edited sample.
+  double* trans() { return reinterpret_cast<double*>(recs() + cap); }
+  const double* trans() const { return reinterpret_cast<const double*>(recs() + cap); }
+  double t() const { return size ? trans()[size - 1] : 1.0; }
   int cum_before(std::size_t j) const { return j ? recs()[j - 1].slot : 0; }
-  double log_before(std::size_t j) const { return j ? logs()[j - 1] : 0.0; }
-  static std::size_t bytes_for(std::uint32_t cap) {
-    return sizeof(Block) + std::size_t(cap) * (sizeof(SampleRecord) + 2 * sizeof(double));
-  }
+  double t_before(std::size_t j) const { return j ? trans()[j - 1] : 1.0; }
+  static constexpr std::size_t per_record = sizeof(SampleRecord) + sizeof(double);
+  static std::size_t bytes_for(std::uint32_t cap) { return sizeof(Block) + std::size_t(cap) * per_record; }
 };
 static_assert(sizeof(Block) % alignof(double) == 0 && sizeof(SampleRecord) % alignof(double) == 0);
 
 inline std::uint64_t class_bit(std::uint8_t c) { return std::uint64_t(1) << (c & 63); }
-
-// log1p(-O) of a stored opacity, without the call where it is exact.
-inline double term_of(float o) {
-  if (o == 0.0f) return 0.0;
-  if (o == 1.0f) return -std::numeric_limits<double>::infinity();
-  return std::log1p(-double(o));
-}
 
 
 // Positions [p0, max(old end, new end)) whose owner differs between an old
@@ -175,7 +239,7 @@ class RunPlane final : public VirtualPlane::Impl {
         pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height), nullptr),
         masks_(pixels_.size(), 0) {}
 
-  std::size_t fill(int x, int y, std::span<const Sample> in, std::span<const double> terms) override {
+  std::size_t fill(int x, int y, std::span<const Sample> in) override {
     if (in.empty()) return 0;
     Block*& bp = slot(x, y);
     // Check the whole batch before touching the pixel: a bad batch changes nothing.
@@ -183,23 +247,20 @@ class RunPlane final : public VirtualPlane::Impl {
     reserve(bp, (bp ? bp->size : 0) + in.size());
     Block& b = *bp;
     SampleRecord* r = b.recs();
-    double* lg = b.logs();
-    double* tm = b.terms();
-    double l = b.log_t();
+    double* tr = b.trans();
+    double t = b.t();
     int filled = b.filled;
     const int before = filled;
     for (std::size_t i = 0; i < in.size(); ++i) {
       SampleRecord q = record(in[i]);
-      // The walk's log1p(-O) of the same float-valued opacity, or our own.
-      tm[b.size] = terms.empty() ? term_of(q.opacity) : terms[i];
-      l += tm[b.size];
+      t = absorb(t, q.opacity);
       int c = filled;
-      if (filled < n_) c = carry() ? carry_.count_from(l, filled) : filled + paper_share(n_ - filled, q.opacity);
+      if (filled < n_) c = carry() ? carry_.count_from(t, filled) : filled + paper_share(n_ - filled, q.opacity);
       q.count = static_cast<std::uint16_t>(c - filled);
       q.slot = static_cast<std::uint16_t>(c);
       filled = c;
       b.classes |= class_bit(q.class_id);
-      lg[b.size] = l;
+      tr[b.size] = t;
       r[b.size++] = q;
     }
     b.filled = static_cast<std::uint16_t>(filled);
@@ -374,8 +435,7 @@ class RunPlane final : public VirtualPlane::Impl {
       nb->classes = b->classes;
       nb->filled = b->filled;
       std::memcpy(nb->recs(), b->recs(), b->size * sizeof(SampleRecord));
-      std::memcpy(nb->logs(), b->logs(), b->size * sizeof(double));
-      std::memcpy(nb->terms(), b->terms(), b->size * sizeof(double));
+      std::memcpy(nb->trans(), b->trans(), b->size * sizeof(double));
       c->pixels_[i] = nb;
     }
     c->masks_ = masks_;
@@ -398,9 +458,9 @@ class RunPlane final : public VirtualPlane::Impl {
     const Block* b = find(x, y);
     return b ? b->filled : 0;
   }
-  double log_t(int x, int y) const override {
+  double transmittance(int x, int y) const override {
     const Block* b = find(x, y);
-    return b ? b->log_t() : 0.0;
+    return b ? b->t() : 1.0;
   }
   std::span<const SampleRecord> samples(int x, int y) const override {
     const Block* b = find(x, y);
@@ -424,9 +484,9 @@ class RunPlane final : public VirtualPlane::Impl {
     for (const Block* b : pixels_) {
       if (!b) continue;
       pb.samples += b->size * sizeof(SampleRecord);
-      pb.index += sizeof(Block) + b->size * 2 * sizeof(double);
+      pb.index += sizeof(Block) + b->size * sizeof(double);
       live += Block::bytes_for(b->cap);
-      pb.spare += (b->cap - b->size) * (sizeof(SampleRecord) + 2 * sizeof(double));
+      pb.spare += (b->cap - b->size) * Block::per_record;
     }
     // What the chunks hold beyond the live blocks (rounding included).
     const std::size_t held = arena_.held();
@@ -488,15 +548,14 @@ class RunPlane final : public VirtualPlane::Impl {
       nb->classes = bp->classes;
       nb->filled = bp->filled;
       std::memcpy(nb->recs(), bp->recs(), bp->size * sizeof(SampleRecord));
-      std::memcpy(nb->logs(), bp->logs(), bp->size * sizeof(double));
-      std::memcpy(nb->terms(), bp->terms(), bp->size * sizeof(double));
+      std::memcpy(nb->trans(), bp->trans(), bp->size * sizeof(double));
     }
     bp = nb;
   }
 
   // Splices records into a pixel (front to back, indices of the records
   // before the splice); spliced records are fresh (no run, count 0). Prefix
-  // sums at and after the first splice are left for the caller's pass.
+  // products at and after the first splice are left for the caller's pass.
   void splice(Block*& bp, std::span<const Splice> ops) {
     std::size_t size = bp->size;
     std::ptrdiff_t grow = 0, low = 0, high = 0;  // growth so far, its least and largest prefix
@@ -514,10 +573,9 @@ class RunPlane final : public VirtualPlane::Impl {
       }
     };
     Block* src = bp;
-    // Records move with their cached terms; prefix sums are recomputed.
+    // Records move; prefix products behind the first splice are recomputed.
     const auto move = [](Block* to, std::size_t d, Block* from, std::size_t s, std::size_t len) {
       std::memmove(to->recs() + d, from->recs() + s, len * sizeof(SampleRecord));
-      std::memmove(to->terms() + d, from->terms() + s, len * sizeof(double));
     };
     if (new_size <= src->cap && low == 0) {
       // Every prefix grows or stays, so each record moves back: in place,
@@ -561,7 +619,7 @@ class RunPlane final : public VirtualPlane::Impl {
     nb->filled = src->filled;
     const std::size_t first = ops.front().at;
     move(nb, 0, src, 0, first);
-    std::memcpy(nb->logs(), src->logs(), first * sizeof(double));
+    std::memcpy(nb->trans(), src->trans(), first * sizeof(double));
     bp = nb;
     forward(nb, first);
   }
@@ -601,11 +659,10 @@ class RunPlane final : public VirtualPlane::Impl {
     constexpr bool spliced = Spliced;
     Block& b = *bp;
     SampleRecord* r = b.recs();
-    double* lg = b.logs();
-    double* tm = b.terms();
+    double* tr = b.trans();
     const int p0 = b.cum_before(a);
     const int old_filled = b.filled;
-    double l = b.log_before(a);
+    double t = b.t_before(a);
     int prev = p0;
     std::size_t same = 0, edited = 0;
     int tail_same = 0;  // positions behind an unchanged exit
@@ -616,44 +673,35 @@ class RunPlane final : public VirtualPlane::Impl {
     constexpr bool can_drop = !Spliced;
     const bool drop_zero = can_drop && truncate_;
     std::size_t w = a;
-    const auto keep = [&](std::size_t from, std::size_t to) {
-      if (from == to) return;
-      r[to] = r[from];
-      tm[to] = tm[from];
-    };
     std::size_t j = a;
     bool tail_moves = false;  // an exit that leaves records behind j in place
     for (; j < b.size; ++j) {
       SampleRecord& q = r[j];
-      if constexpr (Spliced) {
-        if (q.slot == fresh) tm[j] = term_of(q.opacity);
-      } else if (j <= last && change(j, q)) {
-        tm[j] = term_of(q.opacity);
-        ++edited;
+      if constexpr (!Spliced) {
+        if (j <= last && change(j, q)) ++edited;
       }
-      const double t = tm[j];
-      if (t == 0.0 && j <= last) {
+      if (q.opacity == 0.0f && j <= last) {
         // A transparent sample (a reduction to 0): the prefix and so the
         // count in front are unchanged, its run is empty. (Behind the last
         // edit it falls to the unchanged-prefix exit below instead.)
         if (drop_zero) continue;
-        lg[j] = l;
         q.count = 0;
         q.slot = static_cast<std::uint16_t>(prev);
-        keep(j, w++);
+        if (w != j) r[w] = q;
+        tr[w++] = t;
         continue;
       }
-      l += t;
+      t = absorb(t, q.opacity);
       const int old_end = q.slot, old_begin = q.slot - q.count;  // fresh: no old run
-      const bool unchanged = !spliced && j > last && l == lg[j];
+      const bool unchanged = !spliced && j > last && t == tr[j];
       // Guess: the sample keeps its count behind the new boundary in front.
-      const int c = carry_.count_near(l, q.slot == fresh ? prev : prev + q.count, prev);
+      const int c = carry_.count_near(t, q.slot == fresh ? prev : prev + q.count, prev);
       if (q.slot != fresh) same += static_cast<std::size_t>(std::max(0, std::min(old_end, c) - std::max(old_begin, prev)));
       q.count = static_cast<std::uint16_t>(c - prev);
       q.slot = static_cast<std::uint16_t>(c);
       prev = c;
-      keep(j, w);
-      lg[w++] = l;
+      if (w != j) r[w] = q;
+      tr[w++] = t;
       if (unchanged && c == old_end) {  // the same prefix: nothing behind changes
         tail_same = old_filled - c;
         prev = old_filled;
@@ -667,24 +715,23 @@ class RunPlane final : public VirtualPlane::Impl {
           break;
         }
         if (old_end == n_ && j >= last && !spliced) {
-          // Full before and after: behind, only prefix sums (and no edits) are left.
+          // Full before and after: behind, only prefix products (and no edits) are left.
           for (++j; j < b.size; ++j) {
-            l += tm[j];
-            keep(j, w);
-            lg[w++] = l;
+            t = absorb(t, r[j].opacity);
+            if (w != j) r[w] = r[j];
+            tr[w++] = t;
           }
           break;
         }
       }
     }
     if (tail_moves) {
-      // Records behind an unchanged exit keep their prefix sums; they move
-      // down over the dropped ones.
+      // Records behind an unchanged exit keep their prefix products; they
+      // move down over the dropped ones.
       const std::size_t n = b.size - j;
       if (w != j) {
         std::memmove(r + w, r + j, n * sizeof(SampleRecord));
-        std::memmove(tm + w, tm + j, n * sizeof(double));
-        std::memmove(lg + w, lg + j, n * sizeof(double));
+        std::memmove(tr + w, tr + j, n * sizeof(double));
       }
       w += n;
     }
@@ -760,12 +807,11 @@ class RunPlane final : public VirtualPlane::Impl {
     PaperScratch& s = paper_scratch();
     s.after.clear();
     SampleRecord* r = b.recs();
-    double l = b.log_before(a);
+    double t = b.t_before(a);
     int c = b.cum_before(a);
     for (std::size_t j = a; j < b.size; ++j) {
-      b.terms()[j] = term_of(r[j].opacity);
-      l += b.terms()[j];
-      b.logs()[j] = l;
+      t = absorb(t, r[j].opacity);
+      b.trans()[j] = t;
       c += r[j].count;
       r[j].slot = static_cast<std::uint16_t>(c);
       s.after.push_back({r[j].id, c});
@@ -844,7 +890,7 @@ class RunPlane final : public VirtualPlane::Impl {
     if (b.size > b.cap) return "more records than the block holds";
     if (b.filled > n_) return "more than N cells filled";
     const SampleRecord* r = b.recs();
-    double l = 0.0;
+    double t = 1.0;
     int prev = 0;
     for (std::uint32_t j = 0; j < b.size; ++j) {
       if (j > 0 && r[j].id <= r[j - 1].id) return "ids not increasing";
@@ -852,11 +898,9 @@ class RunPlane final : public VirtualPlane::Impl {
       if (!(b.classes & class_bit(r[j].class_id))) return "class mask misses a record's class";
       if (r[j].slot == fresh || r[j].slot < prev || r[j].slot > n_) return "runs not in path order";
       if (r[j].slot - prev != r[j].count) return "sample count differs from its run";
-      const double t = std::log1p(-double(r[j].opacity));
-      if (!(b.terms()[j] == t)) return "cached log1p(-O) differs from the record's opacity";
-      l += t;
-      if (b.logs()[j] != l) return "prefix sum of log1p(-O) differs from the records'";
-      if (carry() && r[j].slot != carry_filled(l, n_)) return "count differs from the carry policy's";
+      t = absorb(t, r[j].opacity);
+      if (b.trans()[j] != t) return "prefix transmittance differs from the records' product";
+      if (carry() && r[j].slot != carry_filled(t, n_)) return "count differs from the carry policy's";
       prev = r[j].slot;
     }
     if (prev != b.filled) return "filled count differs from the owned cells";

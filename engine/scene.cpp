@@ -1,4 +1,5 @@
 #include "engine/scene.h"
+#include "engine/tool_math.h"
 
 #include <algorithm>
 #include <array>
@@ -301,17 +302,14 @@ bool Scene::sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, 
 
 namespace {
 
-// Where a march's samples go: a list (with their log1p terms if asked), or
-// straight into an exact compositor (the exact renderer: no list, no
-// second pass).
+// Where a march's samples go: a list, or straight into an exact compositor
+// (the exact renderer: no list, no second pass). A list for the virtual
+// plane multiplies the transmittance as the plane does.
 struct ListSink {
   std::vector<Sample>& out;
-  std::vector<double>* terms;
-  bool wants_terms() const { return terms != nullptr; }
-  void add(const Sample& s, double term) {
-    out.push_back(s);
-    if (terms) terms->push_back(term);
-  }
+  bool plane = false;
+  bool plane_product() const { return plane; }
+  void add(const Sample& s) { out.push_back(s); }
   void zero(std::uint32_t key) {
     Sample z;
     z.class_id = no_class;
@@ -322,24 +320,24 @@ struct ListSink {
 
 struct CompositeSink {
   ExactCompositor& c;
-  bool wants_terms() const { return false; }
-  void add(const Sample& s, double) { c.add(s); }
+  bool plane_product() const { return false; }
+  void add(const Sample& s) { c.add(s); }
   void zero(std::uint32_t) {}
 };
 
 }  // namespace
 
 template <class Sink>
-RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
-                    double stop, Keep keep, Sink& sink, Counters& counters) const {
+RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double t0,
+                    double stop_t, Keep keep, Sink& sink, Counters& counters) const {
   auto zero = [&](std::uint32_t key) { sink.zero(key); };
-  // The transmittance is summed as log1p(-O) where the sink takes the
-  // terms (the virtual plane keeps them), else multiplied as the exact
-  // compositor does (no log1p per sample); either way the ray stops after
-  // the sample that brings it below exp(stop).
-  const bool logs = sink.wants_terms();
-  Transmittance transmittance(std::exp(log_t));
-  const double stop_t = std::exp(stop);
+  // The transmittance is multiplied as the virtual plane multiplies it
+  // where the samples go to a plane, else as the exact compositor does
+  // (with its tiny opacities kept); either way the ray stops after the
+  // sample that brings it below stop_t.
+  const bool plain = sink.plane_product();
+  double plane_t = t0;
+  Transmittance transmittance(t0);
   const Ray ray = camera_.ray(x, y);
   if (!ray.hits()) return {from, false};
   bool refined = false;
@@ -419,14 +417,12 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     }
     if (visible) {
       ++counters.composited;
+      sink.add(s);
       bool stops;
-      if (logs) {
-        const double term = std::log1p(-s.opacity);
-        sink.add(s, term);
-        log_t += term;
-        stops = log_t < stop;
+      if (plain) {
+        plane_t = absorb(plane_t, static_cast<float>(sanitize_opacity(s.opacity)));
+        stops = plane_t < stop_t;
       } else {
-        sink.add(s, 0.0);
         transmittance.absorb(s.opacity);
         stops = transmittance.value() < stop_t;
       }
@@ -444,25 +440,25 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
 
 RayEnd Scene::walk(const SceneState& state, int x, int y, std::uint32_t from, double log_t, std::vector<Sample>& out,
                    Counters& counters, Keep keep) const {
-  ListSink sink{out, nullptr};
-  return march(state, x, y, from, UINT32_MAX, log_t, stop_, keep, sink, counters);
+  ListSink sink{out};
+  return march(state, x, y, from, UINT32_MAX, std::exp(log_t), std::exp(stop_), keep, sink, counters);
 }
 
-RayEnd Scene::walk_to(const SceneState& state, int x, int y, std::uint32_t from, double log_t, double stop_log_t,
-                      std::vector<Sample>& out, Counters& counters, std::vector<double>* terms) const {
-  ListSink sink{out, terms};
-  return march(state, x, y, from, UINT32_MAX, log_t, stop_log_t, Keep::visible, sink, counters);
+RayEnd Scene::walk_to(const SceneState& state, int x, int y, std::uint32_t from, double t, double stop_t,
+                      std::vector<Sample>& out, Counters& counters) const {
+  ListSink sink{out, true};
+  return march(state, x, y, from, UINT32_MAX, t, stop_t, Keep::visible, sink, counters);
 }
 
 void Scene::walk_range(const SceneState& state, int x, int y, std::uint32_t lo, std::uint32_t hi,
                        std::vector<Sample>& out, Counters& counters, Keep keep) const {
-  ListSink sink{out, nullptr};
-  march(state, x, y, lo, hi, 0.0, -std::numeric_limits<double>::infinity(), keep, sink, counters);
+  ListSink sink{out};
+  march(state, x, y, lo, hi, 1.0, 0.0, keep, sink, counters);
 }
 
 RayEnd Scene::walk_composite(const SceneState& state, int x, int y, ExactCompositor& c, Counters& counters) const {
   CompositeSink sink{c};
-  return march(state, x, y, 0, UINT32_MAX, c.log_transmittance(), stop_, Keep::visible, sink, counters);
+  return march(state, x, y, 0, UINT32_MAX, c.transmittance(), std::exp(stop_), Keep::visible, sink, counters);
 }
 
 }  // namespace vplane::engine

@@ -200,13 +200,13 @@ class Scene {
   // termination threshold. Samples carry their edited opacities.
   RayEnd walk(const SceneState& state, int x, int y, std::uint32_t from, double log_t, std::vector<Sample>& out,
               Counters& counters, Keep keep = Keep::visible) const;
-  // The same, stopping after the sample that brings the log transmittance
-  // below `stop_log_t` instead of log(termination) (the virtual plane stops
-  // where its net is full).
-  // `terms`, if given, gets log1p(-O) of each sample handed out (what the
-  // walk sums anyway), so that the virtual plane need not compute it again.
-  RayEnd walk_to(const SceneState& state, int x, int y, std::uint32_t from, double log_t, double stop_log_t,
-                 std::vector<Sample>& out, Counters& counters, std::vector<double>* terms = nullptr) const;
+  // The same for the virtual plane: the transmittance so far is t, and is
+  // multiplied as the plane multiplies it (engine::absorb of the float
+  // opacity, no log1p), so that a walk stopping after the sample that
+  // brings it below `stop_t` stops exactly where the plane's count says so
+  // (stop_t = CarryTable::full_below(): where its net is full).
+  RayEnd walk_to(const SceneState& state, int x, int y, std::uint32_t from, double t, double stop_t,
+                 std::vector<Sample>& out, Counters& counters) const;
   // walk() from the ray's start, each sample added to `c` as it is taken
   // (the same image as compositing walk()'s list, bit for bit; no list).
   RayEnd walk_composite(const SceneState& state, int x, int y, ExactCompositor& c, Counters& counters) const;
@@ -241,12 +241,12 @@ class Scene {
   };
   static constexpr std::size_t max_levels = 17;
 
-  // Walks segments of keys [from, hi) front to back, stopping after the
-  // sample that brings log_t below `stop` (-inf: no early stop). The shared
-  // body of walk, walk_to and walk_range.
+  // Walks segments of keys [from, hi) front to back from transmittance t,
+  // stopping after the sample that brings it below `stop_t` (0: no early
+  // stop). The shared body of walk, walk_to, walk_composite and walk_range.
   template <class Sink>
-  RayEnd march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double log_t,
-               double stop, Keep keep, Sink& sink, Counters& counters) const;
+  RayEnd march(const SceneState& state, int x, int y, std::uint32_t from, std::uint32_t hi, double t,
+               double stop_t, Keep keep, Sink& sink, Counters& counters) const;
   // ratio > 0: the opacity corrected for that spacing ratio; 0: as the
   // transfer function gives it.
   bool sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s, double ratio) const;

@@ -12,6 +12,7 @@
 // give images at any zoom dividing it by averaging (a compression frame of
 // K / zoom' cells on the plane).
 #include <algorithm>
+#include <cmath>
 #include <memory>
 #include <optional>
 #include <stdexcept>
@@ -220,8 +221,8 @@ class SplatVpRenderer final : public SplatBase {
 
   // Continues point (x, y)'s splatting with the current state.
   auto walker(int x, int y, Counters& c) {
-    return [this, x, y, &c](std::uint32_t from, double log_t, std::vector<Sample>& out) {
-      return splat_->gather(state_, x, y, from, UINT32_MAX, log_t, true, out, c);
+    return [this, x, y, &c](std::uint32_t from, double t, std::vector<Sample>& out) {
+      return splat_->gather(state_, x, y, from, UINT32_MAX, std::log(t), true, out, c);
     };
   }
   std::vector<glm::vec4> points() const override { return plane_ ? plane_->image() : std::vector<glm::vec4>{}; }
@@ -261,11 +262,11 @@ class SplatVpRenderer final : public SplatBase {
       reps.push_back({rec.id, std::span<const Sample>(fine.data() + f0, f - f0)});
     }
     added.insert(added.end(), fine.begin() + static_cast<std::ptrdiff_t>(f), fine.end());
-    apply_refinement(*plane_, x, y, reps, added, ends_[index(x, y)], scene_.stop_log_t(), c, walker(x, y, c));
+    apply_refinement(*plane_, x, y, reps, added, ends_[index(x, y)], std::exp(scene_.stop_log_t()), c, walker(x, y, c));
   }
 
   void continue_point(int x, int y, Counters& c) {
-    continue_reopened(*plane_, ends_[index(x, y)], x, y, scene_.stop_log_t(), c, walker(x, y, c));
+    continue_reopened(*plane_, ends_[index(x, y)], x, y, std::exp(scene_.stop_log_t()), c, walker(x, y, c));
   }
 
   PlaneConfig config_;  // the plane: the zoomed grid, nets of K / zoom cells

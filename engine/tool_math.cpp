@@ -11,23 +11,23 @@ namespace vplane::engine {
 CarryTable::CarryTable(int cells) : n_(cells), u_(static_cast<std::size_t>(cells)) {
   const auto bits = [](double d) { return std::bit_cast<std::uint64_t>(d); };
   for (int k = 1; k <= n_; ++k) {
-    // Non-negative doubles order like their bit patterns.
-    std::uint64_t lo = bits(0.0), hi = bits(std::numeric_limits<double>::infinity());
+    // Non-negative doubles order like their bit patterns; carry_filled(0) =
+    // N >= k and carry_filled(1) = 0 < k.
+    std::uint64_t lo = bits(0.0), hi = bits(1.0);
     while (hi - lo > 1) {
       const std::uint64_t mid = lo + (hi - lo) / 2;
-      if (carry_filled(-std::bit_cast<double>(mid), n_) >= k)
-        hi = mid;
-      else
+      if (carry_filled(std::bit_cast<double>(mid), n_) >= k)
         lo = mid;
+      else
+        hi = mid;
     }
-    u_[static_cast<std::size_t>(k - 1)] = std::bit_cast<double>(hi);
+    u_[static_cast<std::size_t>(k - 1)] = std::bit_cast<double>(lo);
   }
 }
 
-int CarryTable::count(double log_t) const {
-  const double u = -log_t;
-  if (!(u > 0.0)) return 0;
-  return static_cast<int>(std::upper_bound(u_.begin(), u_.end(), u) - u_.begin());
+int CarryTable::count(double t) const {
+  if (!(t < 1.0)) return 0;
+  return static_cast<int>(std::partition_point(u_.begin(), u_.end(), [t](double v) { return v >= t; }) - u_.begin());
 }
 
 double composite_opacity(std::span<const double> o) {

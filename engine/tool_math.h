@@ -17,62 +17,69 @@ inline double opacity_of_log_transmittance(double log_t) {
   return a > 0.0 ? (a < 1.0 ? a : 1.0) : 0.0;
 }
 
-// The bounded ("carry") rounding policy: after the samples whose log
-// transmittance sums to log_t, round(N (1 - T)) cells are filled. Each count
-// is within 1/2 of the exact one, at every depth.
-inline int carry_filled(double log_t, int cells) {
-  const double f = opacity_of_log_transmittance(log_t);  // in [0, 1]
+// The bounded ("carry") rounding policy: after the samples whose
+// transmittance is t, round(N (1 - t)) cells are filled. Each count is
+// within 1/2 of the exact one, at every depth. The plane's t is the plain
+// product of (1 - O) in double, in order (no log1p per sample): relative
+// error at most n 2^-53 after n samples, which moves a count only at a
+// rounding tie.
+inline int carry_filled(double t, int cells) {
+  const double f = t < 1.0 ? (t > 0.0 ? 1.0 - t : 1.0) : 0.0;  // in [0, 1]
   // f * cells + 1/2 >= 1/2: truncation is the floor (and cheaper than
   // std::floor on the x86-64 baseline, which lacks roundsd).
   const int c = static_cast<int>(f * cells + 0.5);
   return c >= cells ? cells : c;
 }
 
-// carry_filled without expm1: the exact thresholds of u = -log_t at which
-// each count is reached, found once per N by bisection over the doubles
-// (carry_filled is monotone in log_t), so count(l) == carry_filled(l, N)
-// bit for bit.
+// The transmittance after one more sample of opacity o, as the plane and
+// the walks that fill it multiply it.
+inline double absorb(double t, float o) { return t * (1.0 - double(o)); }
+
+// carry_filled as compares: the exact thresholds of t at which each count
+// is reached, found once per N by bisection over the doubles (carry_filled
+// is non-increasing in t), so count(t) == carry_filled(t, N) bit for bit.
 class CarryTable {
  public:
   explicit CarryTable(int cells);
   int cells() const { return n_; }
-  int count(double log_t) const;
+  int count(double t) const;
   // The same count, walking up from a count known not to exceed it (counts
   // only grow along a ray): amortised O(1) per sample.
-  int count_from(double log_t, int at_least) const {
-    const double u = -log_t;
+  int count_from(double t, int at_least) const {
     int c = at_least;
-    while (c < n_ && u_[static_cast<std::size_t>(c)] <= u) ++c;
+    while (c < n_ && u_[static_cast<std::size_t>(c)] >= t) ++c;
     return c;
   }
   // The same count, given a guess (a sample's count before an edit, placed
   // after the new count in front of it) and a count known not to exceed
   // it: a few compares when the guess is near, then a binary search on the
   // side it is wrong.
-  int count_near(double log_t, int guess, int at_least) const {
-    const double u = -log_t;
+  int count_near(double t, int guess, int at_least) const {
     const double* b = u_.data();
+    const auto reached = [t](double v) { return v >= t; };
     int c = guess < at_least ? at_least : (guess > n_ ? n_ : guess);
-    if (c > at_least && !(b[c - 1] <= u)) {  // count < c
+    if (c > at_least && !(b[c - 1] >= t)) {  // count < c
       for (int i = 0; i < 3; ++i) {
         --c;
-        if (c == at_least || b[c - 1] <= u) return c;
+        if (c == at_least || b[c - 1] >= t) return c;
       }
-      return static_cast<int>(std::upper_bound(b + at_least, b + c - 1, u) - b);
+      return static_cast<int>(std::partition_point(b + at_least, b + c - 1, reached) - b);
     }
     for (int i = 0; i < 3; ++i) {
-      if (c == n_ || !(b[c] <= u)) return c;
+      if (c == n_ || !(b[c] >= t)) return c;
       ++c;
     }
-    return static_cast<int>(std::upper_bound(b + c, b + n_, u) - b);
+    return static_cast<int>(std::partition_point(b + c, b + n_, reached) - b);
   }
-  // A log transmittance below this fills the net: count(l) == cells()
-  // exactly when l < full_below().
-  double full_below() const { return std::nextafter(-u_.back(), std::numeric_limits<double>::infinity()); }
+  // The net is full (count(t) == cells()) exactly when t <= full_at().
+  double full_at() const { return u_.back(); }
+  // A walk that stops once its transmittance falls below this stops
+  // exactly where the net fills.
+  double full_below() const { return std::nextafter(u_.back(), std::numeric_limits<double>::infinity()); }
 
  private:
   int n_;
-  std::vector<double> u_;  // u_[k - 1]: the smallest u with carry_filled(-u) >= k
+  std::vector<double> u_;  // u_[k - 1]: the largest t with carry_filled(t) >= k (decreasing in k)
 };
 
 // The paper's rounding: of `cells` candidates, a sample of fraction f takes

@@ -68,7 +68,7 @@ constexpr std::uint32_t no_sample = UINT32_MAX;
 // What both layouts keep per pixel besides their cells.
 struct PixelBase {
   std::vector<SampleRecord> samples;  // front to back, ids increasing
-  double log_t = 0.0;                 // sum of log1p(-O) over samples, in order
+  double t = 1.0;                     // product of (1 - O) over samples, in order (engine::absorb)
   std::uint16_t filled = 0;
   std::uint16_t vacant_from = 0;  // every path position before it is filled
 };
@@ -291,7 +291,7 @@ class PlaneT final : public VirtualPlane::Impl {
         carry_(c.policy == Policy::carry ? path.cells() : 0),
         pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height)) {}
 
-  std::size_t fill(int x, int y, std::span<const Sample> in, std::span<const double>) override {
+  std::size_t fill(int x, int y, std::span<const Sample> in) override {
     Scratch& sc = scratch();  // once: a thread-local lookup
     if (in.empty()) return 0;
     // Check the whole batch before touching the pixel: a bad batch changes nothing.
@@ -307,10 +307,10 @@ class PlaneT final : public VirtualPlane::Impl {
     for (const Sample& s : in) {
       p.samples.push_back(record(s));
       const double o = p.samples.back().opacity;
-      p.log_t += std::log1p(-o);
+      p.t = absorb(p.t, p.samples.back().opacity);
       const int vacant = n - p.filled;
       if (vacant == 0) continue;
-      const int take = config.policy == Policy::carry ? carry_.count_from(p.log_t, p.filled) - p.filled
+      const int take = config.policy == Policy::carry ? carry_.count_from(p.t, p.filled) - p.filled
                                                       : paper_share(vacant, o);
       if (take <= 0) continue;
       const std::size_t j = p.samples.size() - 1;
@@ -473,7 +473,7 @@ class PlaneT final : public VirtualPlane::Impl {
         ++st.samples;
       }
     }
-    recompute_log_t(p);
+    recompute_t(p);
     finish_edit(p, x, y, old_vacant, st);
     return st;
   }
@@ -522,7 +522,7 @@ class PlaneT final : public VirtualPlane::Impl {
       if (config.policy == Policy::paper && o > 0.0f) paper_intensify(p, a, o, st);
       p.samples[a].opacity = o;
     }
-    recompute_log_t(p);
+    recompute_t(p);
     finish_edit(p, x, y, old_vacant, st);
     return st;
   }
@@ -548,9 +548,9 @@ class PlaneT final : public VirtualPlane::Impl {
     const Pixel* p = find(x, y);
     return p ? p->filled : 0;
   }
-  double log_t(int x, int y) const override {
+  double transmittance(int x, int y) const override {
     const Pixel* p = find(x, y);
-    return p ? p->log_t : 0.0;
+    return p ? p->t : 1.0;
   }
   std::span<const SampleRecord> samples(int x, int y) const override {
     const Pixel* p = find(x, y);
@@ -636,10 +636,10 @@ class PlaneT final : public VirtualPlane::Impl {
   void advance_vacant_from(Pixel& p) const {
     while (p.vacant_from < path.cells() && !L::vacant(p, path.cell(p.vacant_from))) ++p.vacant_from;
   }
-  void recompute_log_t(Pixel& p) const {
-    double l = 0.0;
-    for (const auto& r : p.samples) l += std::log1p(-double(r.opacity));
-    p.log_t = l;
+  void recompute_t(Pixel& p) const {
+    double t = 1.0;
+    for (const auto& r : p.samples) t = absorb(t, r.opacity);
+    p.t = t;
   }
   void erase_record(Pixel& p, std::size_t a) {
     L::release_slot(p, a);
@@ -672,10 +672,10 @@ class PlaneT final : public VirtualPlane::Impl {
     st.samples += edits.size();
     if (config.policy == Policy::carry) {
       for (const auto& [j, o] : edits) p.samples[j].opacity = static_cast<float>(o);
-      rebalance_carry(p, edits.front().first, st);  // also sums log_t
+      rebalance_carry(p, edits.front().first, st);  // also multiplies t
     } else {
       for (const auto& [j, o] : edits) paper_set_opacity(p, j, static_cast<float>(o), st);
-      recompute_log_t(p);
+      recompute_t(p);
     }
     finish_edit(p, x, y, old_vacant, st);
   }
@@ -693,24 +693,24 @@ class PlaneT final : public VirtualPlane::Impl {
   // into a pool (plus vacant cells if the pixel fills up more), and the
   // samples short of cells take from the pool front to back: freed cells
   // flow through the samples behind, as the paper's reduction prescribes.
-  // Sets p.log_t to the sum over all samples (as recompute_log_t would).
+  // Sets p.t to the product over all samples (as recompute_t would).
   void rebalance_carry(Pixel& p, std::size_t a, EditStats& st, const std::vector<int>& preferred = {}) {
-    double l = 0.0;
-    for (std::size_t j = 0; j < a; ++j) l += std::log1p(-double(p.samples[j].opacity));
+    double l = 1.0;
+    for (std::size_t j = 0; j < a; ++j) l = absorb(l, p.samples[j].opacity);
     int prev = carry_.count(l);
     std::vector<int>& target = scratch().target;
     target.resize(p.samples.size() - a);
     int new_filled = prev;
     bool change = false;
     for (std::size_t j = a; j < p.samples.size(); ++j) {
-      l += std::log1p(-double(p.samples[j].opacity));
+      l = absorb(l, p.samples[j].opacity);
       const int c = carry_.count_from(l, prev);
       target[j - a] = c - prev;
       change = change || target[j - a] != p.samples[j].count;
       prev = c;
       new_filled = c;
     }
-    p.log_t = l;
+    p.t = l;
     // Counts already right (an edit too small to move a cell): nothing to do.
     if (!change && new_filled == p.filled) return;
     if (config.path == PathKind::bayer && preferred.empty())
@@ -982,7 +982,7 @@ class PlaneT final : public VirtualPlane::Impl {
     }
     if (filled != p.filled) return "filled count differs from the owned cells";
     if (filled > n) return "more than N cells filled";
-    double l = 0.0;
+    double l = 1.0;
     int prev = 0;
     for (std::size_t j = 0; j < p.samples.size(); ++j) {
       const SampleRecord& r = p.samples[j];
@@ -990,7 +990,7 @@ class PlaneT final : public VirtualPlane::Impl {
       if (j > 0 && r.id <= p.samples[j - 1].id) return "ids not increasing";
       if (!(r.opacity >= 0.0f && r.opacity <= 1.0f)) return "opacity outside [0, 1]";
       if (config.policy == Policy::carry) {
-        l += std::log1p(-double(r.opacity));
+        l = absorb(l, r.opacity);
         const int c = carry_filled(l, n);
         if (r.count != c - prev) return "count differs from the carry policy's";
         prev = c;
@@ -1021,11 +1021,7 @@ VirtualPlane& VirtualPlane::operator=(VirtualPlane&&) noexcept = default;
 
 const PlaneConfig& VirtualPlane::config() const { return impl_->config; }
 const SearchPath& VirtualPlane::path() const { return impl_->path; }
-std::size_t VirtualPlane::fill(int x, int y, std::span<const Sample> s) { return impl_->fill(x, y, s, {}); }
-std::size_t VirtualPlane::fill(int x, int y, std::span<const Sample> s, std::span<const double> t) {
-  if (t.size() != s.size()) throw std::invalid_argument("virtual plane: one log term per sample");
-  return impl_->fill(x, y, s, t);
-}
+std::size_t VirtualPlane::fill(int x, int y, std::span<const Sample> s) { return impl_->fill(x, y, s); }
 EditStats VirtualPlane::set_opacity(int x, int y, std::uint32_t id, double o) {
   const std::pair<std::uint32_t, double> e{id, o};
   return impl_->set_opacities(x, y, std::span(&e, 1));
@@ -1084,8 +1080,7 @@ std::vector<glm::vec4> VirtualPlane::image() const {
 }
 bool VirtualPlane::allocated(int x, int y) const { return impl_->allocated(x, y); }
 int VirtualPlane::filled(int x, int y) const { return impl_->filled(x, y); }
-double VirtualPlane::transmittance(int x, int y) const { return std::exp(impl_->log_t(x, y)); }
-double VirtualPlane::log_transmittance(int x, int y) const { return impl_->log_t(x, y); }
+double VirtualPlane::transmittance(int x, int y) const { return impl_->transmittance(x, y); }
 EditStats VirtualPlane::insert(int x, int y, std::span<const Sample> s) { return impl_->insert(x, y, s); }
 EditStats VirtualPlane::drop_behind_full(int x, int y) { return impl_->drop_behind_full(x, y); }
 void VirtualPlane::prefetch(int x, int y) const { impl_->prefetch(x, y); }

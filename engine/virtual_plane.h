@@ -157,9 +157,6 @@ class VirtualPlane {
   // Append samples to a pixel, front to back (ids strictly increasing).
   // Returns the cells written. A pixel gets memory on its first sample.
   std::size_t fill(int x, int y, std::span<const Sample> samples);
-  // The same with log1p(-O) of each sample's opacity (as a ray walk sums
-  // it, Scene::walk_to), so that filling does not compute it again.
-  std::size_t fill(int x, int y, std::span<const Sample> samples, std::span<const double> log_terms);
 
   // The tools on one sample (by depth key) of one pixel.
   EditStats set_opacity(int x, int y, std::uint32_t id, double opacity);
@@ -200,9 +197,9 @@ class VirtualPlane {
   std::vector<glm::vec4> image() const;
   bool allocated(int x, int y) const;
   int filled(int x, int y) const;
-  // Exact transmittance of everything the pixel received, exp(sum log1p(-O)).
+  // Transmittance of everything the pixel received: the product of
+  // (1 - O) in order (engine::absorb), from which the carry counts come.
   double transmittance(int x, int y) const;
-  double log_transmittance(int x, int y) const;  // sum of log1p(-O)
   std::span<const SampleRecord> samples(int x, int y) const;
   // Depth key of the owner of cell c (x + K y) of a pixel, -1 when vacant.
   std::int64_t cell_owner(int x, int y, int c) const;

@@ -3,6 +3,7 @@
 // a ray is continued from where it stopped when an edit leaves its pixel
 // short of cells (the reduction tool's "continue this ray").
 #include <algorithm>
+#include <cmath>
 #include <memory>
 #include <stdexcept>
 #include <optional>
@@ -23,8 +24,8 @@ class VpRenderer final : public Renderer {
     // Carry policy: no sample behind the point where round(N (1 - T)) = N
     // can own a cell. When the scene's own threshold stops rays first
     // (above 1 / (2N)), it rules, as for the other methods, and nothing is
-    // dropped.
-    stop_ = continue_stop_ = scene.stop_log_t();
+    // dropped. Thresholds are transmittances, multiplied as the plane does.
+    stop_ = continue_stop_ = std::exp(scene.stop_log_t());
     config_.stop_at_full = false;
     if (config_.policy == Policy::carry && rays != VpRays::keep) {
       const double full = CarryTable(config_.rate * config_.rate).full_below();
@@ -44,11 +45,9 @@ class VpRenderer final : public Renderer {
     ends_.assign(static_cast<std::size_t>(config_.width) * config_.height, RayEnd{});
     for_pixels(0, 0, config_.width, config_.height, counters, [&](int x, int y, Counters& c) {
       thread_local std::vector<Sample> s;
-      thread_local std::vector<double> t;
       s.clear();
-      t.clear();
-      ends_[index(x, y)] = scene_.walk_to(state_, x, y, 0, 0.0, stop_, s, c, &t);
-      if (!s.empty()) c.cells_written += plane_->fill(x, y, s, t);
+      ends_[index(x, y)] = scene_.walk_to(state_, x, y, 0, 1.0, stop_, s, c);
+      if (!s.empty()) c.cells_written += plane_->fill(x, y, s);
     });
   }
 
@@ -120,8 +119,8 @@ class VpRenderer final : public Renderer {
 
   // Continues pixel (x, y)'s ray with the current state.
   auto walker(int x, int y, Counters& c) {
-    return [this, x, y, &c](std::uint32_t from, double log_t, std::vector<Sample>& out) {
-      return scene_.walk_to(state_, x, y, from, log_t, stop_, out, c);
+    return [this, x, y, &c](std::uint32_t from, double t, std::vector<Sample>& out) {
+      return scene_.walk_to(state_, x, y, from, t, stop_, out, c);
     };
   }
   // Refinement r of one pixel, from the state `before` it to state_.
@@ -167,8 +166,8 @@ class VpRenderer final : public Renderer {
 
   PlaneConfig config_;
   VpRays rays_;
-  double stop_;           // where a walk stops
-  double continue_stop_;  // a ray whose plane's log transmittance is below this is not continued
+  double stop_;           // a walk stops below this transmittance
+  double continue_stop_;  // a ray whose plane's transmittance is below this is not continued
   std::optional<VirtualPlane> plane_;
   std::vector<RayEnd> ends_;
 };

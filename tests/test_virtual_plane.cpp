@@ -519,29 +519,39 @@ TEST(CarryTable, CountsExactlyAsCarryFilled) {
   std::mt19937_64 rng(5);
   for (int n : {4, 16, 64, 256, 4096}) {
     const vplane::engine::CarryTable t(n);
-    std::uniform_real_distribution<double> u(-40.0, 0.0), small(-1e-6, 0.0);
+    std::uniform_real_distribution<double> u(-40.0, 0.0), unit(0.0, 1.0), small(0.0, 1e-6);
     for (int i = 0; i < 20000; ++i) {
-      const double l = i % 4 == 0 ? small(rng) : (i % 4 == 1 ? -std::exp(u(rng)) : u(rng) * 0.2);
-      ASSERT_EQ(t.count(l), vplane::engine::carry_filled(l, n)) << "n " << n << " log_t " << l;
-      const int below = std::max(0, vplane::engine::carry_filled(l, n) - static_cast<int>(rng() % 3));
-      ASSERT_EQ(t.count_from(l, below), vplane::engine::carry_filled(l, n));
+      // Transmittances near 1, spread over many decades, and uniform.
+      const double tr = i % 4 == 0 ? 1.0 - small(rng) : (i % 4 == 1 ? std::exp(u(rng)) : unit(rng));
+      const int want = vplane::engine::carry_filled(tr, n);
+      ASSERT_EQ(t.count(tr), want) << "n " << n << " t " << tr;
+      const int below = std::max(0, want - static_cast<int>(rng() % 3));
+      ASSERT_EQ(t.count_from(tr, below), want);
       // From any guess, right or wrong by any amount, on either side.
       const int guess = static_cast<int>(rng() % static_cast<std::uint64_t>(n + 1));
-      ASSERT_EQ(t.count_near(l, guess, below), vplane::engine::carry_filled(l, n)) << "n " << n << " guess " << guess;
-      ASSERT_EQ(t.count_near(l, below, below), vplane::engine::carry_filled(l, n));
-      ASSERT_EQ(t.count_near(l, vplane::engine::carry_filled(l, n), below), vplane::engine::carry_filled(l, n));
-      ASSERT_EQ(l < t.full_below(), vplane::engine::carry_filled(l, n) == n) << "n " << n << " log_t " << l;
+      ASSERT_EQ(t.count_near(tr, guess, below), want) << "n " << n << " guess " << guess;
+      ASSERT_EQ(t.count_near(tr, below, below), want);
+      ASSERT_EQ(t.count_near(tr, want, below), want);
+      ASSERT_EQ(tr < t.full_below(), want == n) << "n " << n << " t " << tr;
+      ASSERT_EQ(tr <= t.full_at(), want == n) << "n " << n << " t " << tr;
     }
     EXPECT_EQ(vplane::engine::carry_filled(t.full_below(), n), n - 1);
-    EXPECT_EQ(vplane::engine::carry_filled(std::nextafter(t.full_below(), -INFINITY), n), n);
+    EXPECT_EQ(vplane::engine::carry_filled(t.full_at(), n), n);
     // At every threshold and one ulp either side.
     for (int k = 1; k <= n; k += std::max(1, n / 64)) {
-      const double target = -std::log1p(-(k - 0.5) / n);
-      for (double l : {-target, std::nextafter(-target, 0.0), std::nextafter(-target, -1.0)})
-        ASSERT_EQ(t.count(l), vplane::engine::carry_filled(l, n)) << "n " << n << " k " << k;
+      const double target = 1.0 - (k - 0.5) / n;
+      for (double tr : {target, std::nextafter(target, 0.0), std::nextafter(target, 1.0)})
+        ASSERT_EQ(t.count(tr), vplane::engine::carry_filled(tr, n)) << "n " << n << " k " << k;
     }
-    EXPECT_EQ(t.count(0.0), 0);
-    EXPECT_EQ(t.count(-INFINITY), n);
+    EXPECT_EQ(t.count(1.0), 0);
+    EXPECT_EQ(t.count(0.0), n);
+    // round(N (1 - t)) as it reads, away from ties.
+    for (int i = 0; i < 1000; ++i) {
+      const double tr = unit(rng);
+      const double x = n * (1.0 - tr);
+      if (std::abs(x - std::floor(x) - 0.5) < 1e-9) continue;
+      ASSERT_EQ(t.count(tr), static_cast<int>(std::lround(x)));
+    }
   }
 }
 
@@ -627,10 +637,10 @@ TEST(VirtualPlane, RefinementCountsAreNewstpWithTheRoundingCarried) {
       }
       const auto recs = vp.samples(0, 0);
       ASSERT_EQ(recs.size(), o.size());
-      double l = 0.0;
+      double l = 1.0;
       int prev = 0, given = 0;
       for (std::size_t j = 0; j < o.size(); ++j) {
-        l += std::log1p(-o[j]);
+        l *= 1.0 - o[j];
         const int c = carry_filled(l, n);
         ASSERT_EQ(recs[j].count, c - prev) << "sample " << j;
         if (j >= a && j < a + fine.size()) given += c - prev;
