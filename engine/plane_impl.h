@@ -31,6 +31,21 @@ struct VirtualPlane::Impl {
   // fold_classes gives them); VirtualPlane::scale_opacity and scale_pixel
   // check the call and walk the pixels.
   virtual void scale_at(int x, int y, const Selection& sel, std::uint64_t folded, double factor, EditStats& st) = 0;
+  // The same over pixels [x0, x1) of row y (the selection's mask, if any,
+  // tested here), each changed pixel appended to `changed`.
+  virtual void scale_row(int y, int x0, int x1, const Selection& sel, std::uint64_t folded, double factor, EditStats& st,
+                         std::vector<PixelChange>& changed) {
+    const std::size_t row = static_cast<std::size_t>(y) * static_cast<std::size_t>(config.width);
+    for (int x = x0; x < x1; ++x) {
+      if (sel.mask && !(*sel.mask)[row + static_cast<std::size_t>(x)]) continue;
+      const std::size_t pixels = st.pixels, reopened = st.reopened;
+      st.dropped_from = UINT32_MAX;
+      scale_at(x, y, sel, folded, factor, st);
+      if (st.pixels > pixels || st.dropped_from != UINT32_MAX)
+        changed.push_back({x, y, st.pixels > pixels, st.reopened > reopened, st.dropped_from});
+    }
+    st.dropped_from = UINT32_MAX;
+  }
   virtual glm::vec4 pixel(int x, int y) const = 0;
   virtual bool allocated(int x, int y) const = 0;
   virtual int filled(int x, int y) const = 0;

@@ -173,6 +173,11 @@ inline constexpr std::int64_t serial_sampling_pixels = 64;
 // pixel.
 template <class F>
 void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f, std::int64_t serial_below = serial_pixels);
+// Calls f(ya, yb, counters) on bands of rows covering [y0, y1) of a region
+// of `pixels` pixels: one band on the calling thread below serial_pixels,
+// else bands of 8 rows in parallel.
+template <class F>
+void for_rows(int y0, int y1, std::int64_t pixels, Counters& total, F&& f);
 // The same for a list of pixel indices (y * width + x).
 template <class F>
 void for_pixel_list(std::span<const std::uint32_t> pixels, int width, Counters& total, F&& f);

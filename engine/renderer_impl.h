@@ -31,6 +31,21 @@ void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f, std::int
 }
 
 template <class F>
+void for_rows(int y0, int y1, std::int64_t pixels, Counters& total, F&& f) {
+  if (y0 >= y1) return;
+  if (pixels <= serial_pixels) {
+    Counters c;
+    f(y0, y1, c);
+    total += c;
+    return;
+  }
+  tbb::combinable<Counters> local;
+  tbb::parallel_for(tbb::blocked_range<int>(y0, y1, 8),
+                    [&](const tbb::blocked_range<int>& r) { f(r.begin(), r.end(), local.local()); });
+  local.combine_each([&](const Counters& c) { total += c; });
+}
+
+template <class F>
 void for_pixel_list(std::span<const std::uint32_t> pixels, int width, Counters& total, F&& f) {
   if (pixels.empty()) return;
   if (pixels.size() <= static_cast<std::size_t>(serial_sampling_pixels)) {
@@ -81,10 +96,11 @@ void continue_reopened(VirtualPlane& plane, RayEnd& end, int x, int y, double st
 
 // After an edit that dropped the samples behind a full net
 // (PlaneConfig::stop_at_full): the ray continues from the first dropped one.
-inline void note_dropped(const EditStats& st, RayEnd& end) {
-  if (st.dropped_from == UINT32_MAX) return;
-  if (!end.terminated || st.dropped_from < end.next) end = {st.dropped_from, true};
+inline void note_dropped(std::uint32_t dropped_from, RayEnd& end) {
+  if (dropped_from == UINT32_MAX) return;
+  if (!end.terminated || dropped_from < end.next) end = {dropped_from, true};
 }
+inline void note_dropped(const EditStats& st, RayEnd& end) { note_dropped(st.dropped_from, end); }
 
 template <class Walk>
 bool apply_refinement(VirtualPlane& plane, int x, int y, std::span<const Replacement> reps,

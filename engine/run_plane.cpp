@@ -318,6 +318,30 @@ class RunPlane final : public VirtualPlane::Impl {
     if (bp && (masks_[index(x, y)] & folded)) scale(bp, sel, folded, factor, st);
   }
 
+  void scale_row(int y, int x0, int x1, const Selection& sel, std::uint64_t folded, double factor, EditStats& st,
+                 std::vector<PixelChange>& changed) override {
+    check_xy(x0, y);
+    check_xy(x1 - 1, y);
+    const std::size_t row = index(0, y);
+    const std::uint8_t* in = sel.mask ? sel.mask->data() + row : nullptr;
+    const std::uint64_t* m = masks_.data() + row;
+    for (int x = x0; x < x1; ++x) {
+      // O(1) and without touching the pixel's block: no record of a selected class.
+      if (!(m[x] & folded) || (in && !in[x])) continue;
+      if (x + 4 < x1 && (m[x + 4] & folded)) {
+        const Block* ahead = pixels_[row + static_cast<std::size_t>(x) + 4];
+        __builtin_prefetch(ahead);
+        __builtin_prefetch(reinterpret_cast<const char*>(ahead) + 64);
+      }
+      const std::size_t pixels = st.pixels, reopened = st.reopened;
+      st.dropped_from = UINT32_MAX;
+      scale(pixels_[row + static_cast<std::size_t>(x)], sel, folded, factor, st);
+      if (st.pixels > pixels || st.dropped_from != UINT32_MAX)
+        changed.push_back({x, y, st.pixels > pixels, st.reopened > reopened, st.dropped_from});
+    }
+    st.dropped_from = UINT32_MAX;
+  }
+
   EditStats refine(int x, int y, std::span<const Replacement> reps) override {
     EditStats st;
     Block*& bp = slot(x, y);
@@ -766,7 +790,7 @@ class RunPlane final : public VirtualPlane::Impl {
     // to test, first on the folded mask (one shift), then exactly.
     const bool every_class = sel.classes.none();
     const auto takes = [&](std::uint8_t c) {
-      return ((mask >> (c & 63)) & 1) && (every_class || sel.classes.test(c));
+      return ((mask >> (c & 63)) & 1) && (every_class || sel.classes[c]);
     };
     const auto changes = [&](const SampleRecord& q) {
       return takes(q.class_id) && static_cast<float>(std::min(1.0, factor * double(q.opacity))) != q.opacity;

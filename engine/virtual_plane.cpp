@@ -1065,6 +1065,19 @@ EditStats VirtualPlane::scale_opacity(const Selection& sel, double factor) {
     }
   return st;
 }
+EditStats VirtualPlane::scale_region(const Selection& sel, double factor, std::vector<PixelChange>& changed) {
+  EditStats st;
+  plane_detail::check_factor(factor);
+  const PlaneConfig& c = config();
+  if (sel.mask && sel.mask->size() != static_cast<std::size_t>(c.width) * c.height)
+    throw std::invalid_argument("virtual plane: the selection mask must have one entry per pixel");
+  const std::uint64_t folded = sel.folded ? sel.folded : fold_classes(sel.classes);
+  const int x0 = std::max(sel.x0, 0), y0 = std::max(sel.y0, 0);
+  const int x1 = std::min(sel.x1, c.width), y1 = std::min(sel.y1, c.height);
+  if (x0 < x1)
+    for (int y = y0; y < y1; ++y) impl_->scale_row(y, x0, x1, sel, folded, factor, st, changed);
+  return st;
+}
 EditStats VirtualPlane::scale_pixel(int x, int y, const Selection& sel, double factor) {
   EditStats st;
   plane_detail::check_factor(factor);

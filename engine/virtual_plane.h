@@ -112,6 +112,14 @@ struct Continuation {
   int vacant;
 };
 
+// A pixel that a region edit (VirtualPlane::scale_region) changed.
+struct PixelChange {
+  int x, y;
+  bool edited;                 // a selected sample changed (else samples were only dropped)
+  bool reopened;               // its vacant cells grew
+  std::uint32_t dropped_from;  // as EditStats::dropped_from, for this pixel
+};
+
 struct EditStats {
   std::size_t pixels = 0;         // pixels that held a selected sample
   std::size_t samples = 0;        // samples edited or refined
@@ -191,6 +199,13 @@ class VirtualPlane {
   // own pass (its rectangle and mask are not looked at). A pixel that holds
   // no sample the selection can take costs O(1).
   EditStats scale_pixel(int x, int y, const Selection& selection, double factor);
+  // scale_opacity over the selection's rectangle and mask, on the calling
+  // thread, without a call per pixel: each pixel it changed is appended to
+  // `changed` (which keeps its capacity, so that a caller reusing it makes
+  // no allocation). EditStats::continuations and dropped_from stay empty:
+  // `changed` says it per pixel. Calls on disjoint rectangles may run on
+  // different threads.
+  EditStats scale_region(const Selection& selection, double factor, std::vector<PixelChange>& changed);
 
   // Pixel colour = mean of the cells' colours, alpha = filled / N.
   glm::vec4 pixel(int x, int y) const;

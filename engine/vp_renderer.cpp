@@ -55,25 +55,35 @@ class VpRenderer final : public Renderer {
     check(e);
     if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
     state_.edits.push_back(e);
-    const int w = config_.width;
     if (e.key_hi == 0) return;
-    // The selection is tested inside the plane's pass; the region here.
+    // The plane tests the selection (classes, depth range, the region's
+    // rectangle and mask) row by row, without a call per pixel; the rays
+    // of the pixels it reopened are continued by the same thread.
     Selection sel;
+    sel.x0 = e.region.x0;
+    sel.x1 = e.region.x1;
+    sel.mask = e.region.mask.get();
     sel.classes = e.classes;
     sel.id_lo = e.key_lo;
     sel.id_hi = e.key_hi - 1;
     sel.folded = fold_classes(sel.classes);
-    for_pixels(e.region.x0, e.region.y0, e.region.x1, e.region.y1, counters, [&](int x, int y, Counters& c) {
-      // Rows are walked left to right: fetch the block of a pixel ahead.
-      if (x + 4 < e.region.x1) plane_->prefetch(x + 4, y);
-      if (!e.region.contains(x, y, w)) return;
-      const EditStats st = plane_->scale_pixel(x, y, sel, e.factor);
-      note_dropped(st, ends_[index(x, y)]);
-      if (st.pixels == 0) return;
-      c.cells_written += st.cells_written;
-      ++c.pixels;
-      continue_ray(x, y, c);
-    });
+    const std::int64_t area = std::int64_t(std::max(0, e.region.x1 - e.region.x0)) * std::max(0, e.region.y1 - e.region.y0);
+    for_rows(std::max(e.region.y0, 0), std::min(e.region.y1, config_.height), area, counters,
+             [&](int ya, int yb, Counters& c) {
+               thread_local std::vector<PixelChange> changed;
+               changed.clear();
+               Selection band = sel;
+               band.y0 = ya;
+               band.y1 = yb;
+               c.cells_written += plane_->scale_region(band, e.factor, changed).cells_written;
+               for (const PixelChange& p : changed) {
+                 RayEnd& end = ends_[index(p.x, p.y)];
+                 if (p.dropped_from != UINT32_MAX) note_dropped(p.dropped_from, end);
+                 if (!p.edited) continue;
+                 ++c.pixels;
+                 continue_ray(p.x, p.y, c);
+               }
+             });
   }
 
   void refine(const Refinement& r, Counters& counters) override {
