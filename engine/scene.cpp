@@ -3,6 +3,7 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <cmath>
 #include <limits>
 #include <stdexcept>
@@ -73,6 +74,10 @@ Scene::Scene(Camera camera, std::vector<LevelSpec> specs, datasets::TransferFunc
   key_limit_ = static_cast<std::uint32_t>(max_key);
 
   if (levels_.size() > max_levels) throw std::invalid_argument("scene: at most 17 levels of detail");
+  for (std::size_t l = 0; l < levels_.size(); ++l) {
+    factors_[l] = static_cast<std::uint32_t>(levels_[l].spec.factor);
+    factor_pow2_[l] = std::has_single_bit(factors_[l]);
+  }
   // The octree of each level: a leaf is transparent if the transfer
   // function is transparent over the values its samples can read.
   if (options_.brick > 0)
@@ -167,13 +172,26 @@ double Scene::edited_opacity(const SceneState& state, int x, int y, std::uint8_t
 
 Scene::Segment Scene::segment(const SceneState& state, int x, int y, std::uint32_t j) const {
   int l = pixel_level(state, x, y);
-  std::uint32_t key = align_down(j, factor(l));
+  std::uint32_t key = align(j, l);
   for (const Refinement& r : state.refinements)
-    if (factor(r.level) < factor(l) && key >= r.key_lo && key < r.key_hi && r.region.contains(x, y, width())) {
+    if (factors_[static_cast<std::size_t>(r.level)] < factors_[static_cast<std::size_t>(l)] && key >= r.key_lo &&
+        key < r.key_hi && r.region.contains(x, y, width())) {
       l = r.level;
-      key = align_down(j, factor(l));
+      key = align(j, l);
     }
   return {key, l};
+}
+
+int Scene::level_at(std::span<const Refinement* const> mine, int own, std::uint32_t j) const {
+  int l = own;
+  std::uint32_t key = align(j, l);
+  for (const Refinement* r : mine)
+    if (factors_[static_cast<std::size_t>(r->level)] < factors_[static_cast<std::size_t>(l)] && key >= r->key_lo &&
+        key < r->key_hi) {
+      l = r->level;
+      key = align(j, l);
+    }
+  return l;
 }
 
 float Scene::value(const Level& lv, const glm::dvec3& p) const {
@@ -340,9 +358,13 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   Transmittance transmittance(t0);
   const Ray ray = camera_.ray(x, y);
   if (!ray.hits()) return {from, false};
-  bool refined = false;
+  // The refinements that cover this pixel, found once per walk (segment()
+  // would test every refinement's region at every step).
+  thread_local std::vector<const Refinement*> mine;
+  mine.clear();
   for (const Refinement& r : state.refinements)
-    if (r.region.contains(x, y, width())) refined = true;
+    if (r.region.contains(x, y, width())) mine.push_back(&r);
+  const bool refined = !mine.empty();
   using Span = octree::Octree::RayCursor::Span;
   std::array<octree::Octree::RayCursor, max_levels> cursors;
   std::array<Span, max_levels> spans;
@@ -361,8 +383,8 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   // that stay aligned to it.
   const int own_level = pixel_level(state, x, y);
   while (j < hi) {
-    const Segment seg = refined ? segment(state, x, y, j) : Segment{j, own_level};
-    const int f = factor(seg.level);
+    const Segment seg{j, refined ? level_at(mine, own_level, j) : own_level};
+    const int f = static_cast<int>(factors_[static_cast<std::size_t>(seg.level)]);
     const double t = (double(j) + 0.5 * f) * step_world_;
     if (t >= ray.t1) {
       j = hi;

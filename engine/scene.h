@@ -19,6 +19,7 @@
 #include <bitset>
 #include <cstdint>
 #include <memory>
+#include <array>
 #include <span>
 #include <string>
 #include <vector>
@@ -265,6 +266,18 @@ class Scene {
   double step_world_;  // S in world units
   double stop_;
   std::uint32_t key_limit_;  // keys of every ray stay below this
+  // Each level's factor, and the key of the segment containing key j at
+  // that level (a mask where the factor is a power of two: no division in
+  // the walk of a refined pixel).
+  std::array<std::uint32_t, max_levels> factors_{};
+  std::array<bool, max_levels> factor_pow2_{};
+  std::uint32_t align(std::uint32_t j, int level) const {
+    const std::uint32_t f = factors_[static_cast<std::size_t>(level)];
+    return factor_pow2_[static_cast<std::size_t>(level)] ? j & ~(f - 1) : j - j % f;
+  }
+  // The level of the segment containing key j for a pixel at level `own`
+  // whose refinements (in state order) are `mine`, as segment() says.
+  int level_at(std::span<const Refinement* const> mine, int own, std::uint32_t j) const;
 };
 
 }  // namespace vplane::engine
