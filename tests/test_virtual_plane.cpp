@@ -673,3 +673,98 @@ TEST(VirtualPlane, ReductionsAndIntensificationsMakeNoHeapAllocation) {
   EXPECT_GT(edited, 500u);
   ASSERT_EQ(vp.validate(), "");
 }
+
+// The region edit is the per-pixel edit over the selection's rectangle and
+// mask: the same records (counts, opacities, the samples it drops) in every
+// pixel, the same totals, and the pixels it changed listed once each with
+// what they report on their own. Every layout, path and policy, with and
+// without stop_at_full.
+TEST(VirtualPlane, RegionEditEqualsThePixelEdits) {
+  std::mt19937_64 rng(31);
+  const int w = 12, h = 9;
+  for (Layout lay : {Layout::faithful, Layout::compact})
+    for (PathKind path : {PathKind::scan, PathKind::bayer})
+      for (Policy pol : {Policy::carry, Policy::paper})
+        for (bool stop : {false, true}) {
+          PlaneConfig cfg{w, h, 4, lay, pol, path};
+          cfg.stop_at_full = stop;
+          VirtualPlane a(cfg);
+          for (int p = 0; p < w * h; ++p)
+            if (p % 7 != 3) a.fill(p % w, p / w, random_ray(rng, 1 + static_cast<int>(rng() % 30), 16));
+          VirtualPlane b = a.clone();
+          std::vector<std::uint8_t> mask(static_cast<std::size_t>(w * h));
+          for (auto& m : mask) m = rng() % 4 != 0;
+          for (int round = 0; round < 4; ++round) {
+            Selection sel;
+            sel.x0 = 1 + round % 2;
+            sel.y0 = round % 3;
+            sel.x1 = w - round;
+            sel.y1 = h - 1;
+            sel.mask = round % 2 ? &mask : nullptr;
+            sel.classes.set(static_cast<std::size_t>(round % 4));
+            if (round == 3) sel.classes.set(70);  // a class above 63 folds onto bit 6
+            sel.id_lo = round == 2 ? 64 : 0;
+            sel.folded = fold_classes(sel.classes);
+            const double factor = round % 2 ? 0.3 : 2.5;
+            std::vector<PixelChange> changed;
+            const EditStats ra = a.scale_region(sel, factor, changed);
+            EditStats rb;
+            std::vector<PixelChange> expect;
+            for (int y = sel.y0; y < sel.y1; ++y)
+              for (int x = sel.x0; x < sel.x1; ++x) {
+                if (sel.mask && !mask[static_cast<std::size_t>(y * w + x)]) continue;
+                const EditStats st = b.scale_pixel(x, y, sel, factor);
+                rb += st;
+                if (st.pixels > 0 || st.dropped_from != UINT32_MAX)
+                  expect.push_back({x, y, st.pixels > 0, st.reopened > 0, st.dropped_from});
+              }
+            ASSERT_EQ(ra.pixels, rb.pixels);
+            ASSERT_EQ(ra.samples, rb.samples);
+            ASSERT_EQ(ra.cells_written, rb.cells_written);
+            ASSERT_EQ(ra.reopened, rb.reopened);
+            ASSERT_EQ(changed.size(), expect.size());
+            for (std::size_t i = 0; i < changed.size(); ++i) {
+              EXPECT_EQ(changed[i].x, expect[i].x);
+              EXPECT_EQ(changed[i].y, expect[i].y);
+              EXPECT_EQ(changed[i].edited, expect[i].edited);
+              EXPECT_EQ(changed[i].reopened, expect[i].reopened);
+              EXPECT_EQ(changed[i].dropped_from, expect[i].dropped_from);
+            }
+            for (int p = 0; p < w * h; ++p) {
+              const auto sa = a.samples(p % w, p / w), sb = b.samples(p % w, p / w);
+              ASSERT_EQ(sa.size(), sb.size());
+              for (std::size_t j = 0; j < sa.size(); ++j) {
+                ASSERT_EQ(sa[j].id, sb[j].id);
+                ASSERT_EQ(sa[j].opacity, sb[j].opacity);
+                ASSERT_EQ(sa[j].count, sb[j].count);
+              }
+              ASSERT_EQ(a.pixel(p % w, p / w), b.pixel(p % w, p / w));
+              ASSERT_EQ(a.transmittance(p % w, p / w), b.transmittance(p % w, p / w));
+            }
+            ASSERT_EQ(a.validate(), "");
+          }
+        }
+}
+
+TEST(VirtualPlane, RegionEditsMakeNoHeapAllocation) {
+  if (!VPLANE_COUNTS_ALLOCATIONS) GTEST_SKIP() << "allocations are not counted under AddressSanitizer";
+  PlaneConfig cfg{16, 16, 8, Layout::compact, Policy::carry, PathKind::bayer};
+  cfg.stop_at_full = true;
+  VirtualPlane vp(cfg);
+  std::mt19937_64 rng(17);
+  for (int p = 0; p < 256; ++p) vp.fill(p % 16, p / 16, random_ray(rng, 40, 16));
+  Selection sel;
+  sel.classes.set(0).set(3);
+  sel.folded = fold_classes(sel.classes);
+  std::vector<PixelChange> changed;
+  changed.reserve(256);
+  const std::size_t before = heap_allocations.load();
+  std::size_t edited = 0;
+  for (int round = 0; round < 6; ++round) {
+    changed.clear();
+    edited += vp.scale_region(sel, round % 2 ? 0.2 : 3.0, changed).pixels;
+  }
+  EXPECT_EQ(heap_allocations.load() - before, 0u);
+  EXPECT_GT(edited, 500u);
+  ASSERT_EQ(vp.validate(), "");
+}
