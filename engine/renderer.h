@@ -151,8 +151,11 @@ struct RendererOptions {
   // K / zoom cells, images at zooms dividing it).
   SplatOptions splat;
   // vp, carry policy: where rays stop and what the plane keeps behind a
-  // full net. The images are the same bit for bit in every mode.
-  VpRays vp_rays = VpRays::threshold;
+  // full net. The images are the same bit for bit in every mode. Rays
+  // stop at the full net by default: 8 % fewer samples in the sloth's
+  // first render, which brings it under exact's time, against a reduction
+  // that continues the rays it reopens (results/README.md).
+  VpRays vp_rays = VpRays::full;
 };
 
 std::unique_ptr<Renderer> make_renderer(Method method, const Scene& scene, const SceneState& state,

@@ -17,6 +17,7 @@
 #include "harness/options.h"
 #include "harness/protocol_runner.h"
 #include "harness/run_info.h"
+#include "engine/tool_math.h"
 
 namespace vplane::harness {
 
@@ -49,7 +50,8 @@ std::string pct(double v) {
 
 }  // namespace
 
-Protocol table1_protocol(int scale, int runs, const engine::PlaneConfig& plane, engine::Keep sb_samples) {
+Protocol table1_protocol(int scale, int runs, const engine::PlaneConfig& plane, engine::Keep sb_samples,
+                         engine::VpRays vp_rays) {
   const datasets::SlothGeometry g = datasets::sloth_geometry(scale);
   const int h = 197 * scale;
   const auto tf = datasets::TransferFunction::sloth_default();
@@ -60,6 +62,7 @@ Protocol table1_protocol(int scale, int runs, const engine::PlaneConfig& plane, 
   p.phantom_seed = 1;
   p.plane = plane;
   p.sb_samples = sb_samples;
+  p.vp_rays = vp_rays;
   p.runs = runs;
   p.methods = {engine::Method::vp, engine::Method::sb, engine::Method::sb_array, engine::Method::exact};
   ProtocolStep a;
@@ -93,11 +96,12 @@ Protocol table1_protocol(int scale, int runs, const engine::PlaneConfig& plane, 
 }
 
 int cmd_table1(Args& args) {
-  args.accept({"scale", "runs", "warmup", "out", "rate", "layout", "policy", "path", "sb-samples"}, {"no-images"});
+  args.accept({"scale", "runs", "warmup", "out", "rate", "layout", "policy", "path", "sb-samples", "vp-rays"}, {"no-images"});
   if (args.help()) {
     std::printf(
         "usage: vplane table1 [--scale S] [--runs N] [--warmup W] [--out DIR] [--rate K]\n"
-        "                     [--layout compact|faithful] [--policy carry|paper] [--sb-samples all|visible]\n\n"
+        "                     [--layout compact|faithful] [--policy carry|paper] [--sb-samples all|visible]\n"
+        "                     [--vp-rays full|threshold|keep]\n\n"
         "The paper's Table I on the sloth phantom (scale S, default 1): the data averaged in pairs\n"
         "along z; (a) the initial shaded parallel ray cast; (b) reduction of every material but bone\n"
         "(and the heart, which (c) needs) in the middle part of the body; (c) intensification of the\n"
@@ -105,7 +109,10 @@ int cmd_table1(Args& args) {
         "from the phantom's geometry. vp, sb, sb-array and exact, each step the median of N runs\n"
         "(default 5) after W warm-up runs (default 1), methods interleaved. Writes DIR/table1.csv,\n"
         "DIR/table1.md and the step images in DIR/table1/ (DIR default: results, or\n"
-        "$VPLANE_ROOT/results under harness/run); harness/plots.py table1 makes table1.png.\n");
+        "$VPLANE_ROOT/results under harness/run); harness/plots.py table1 makes table1.png.\n"
+        "--vp-rays: where vp's rays stop: full (default) where the net is full, continued when an edit\n"
+        "reopens cells; threshold at the scene's termination, as the other methods, so that a reduction\n"
+        "finds the samples behind a full net in the plane; keep: the same, nothing dropped.\n");
     return 0;
   }
   if (!args.positional().empty()) throw datasets::InputError(args.command(), "takes no positional arguments");
@@ -113,8 +120,9 @@ int cmd_table1(Args& args) {
   const int runs = static_cast<int>(args.get_int("runs", 5, 1, 1000));
   engine::PlaneConfig pc = plane_config_from(args);
   const engine::Keep keep = parse_keep(args.get_or("sb-samples", "all"), args.command() + " --sb-samples");
+  const engine::VpRays rays = parse_vp_rays(args.get_or("vp-rays", "full"), args.command() + " --vp-rays");
   const std::string out = results_dir(args.get_or("out", ""));
-  Protocol p = table1_protocol(scale, runs, pc, keep);
+  Protocol p = table1_protocol(scale, runs, pc, keep, rays);
   RunOptions ro;
   ro.warmup = static_cast<int>(args.get_int("warmup", 1, 0, 100));
   ro.out = args.flag("no-images") ? "" : (fs::path(out) / "table1").string();
@@ -143,7 +151,13 @@ int cmd_table1(Args& args) {
      << ", averaged in pairs along z for the initial image), " << run.camera << ", shaded, K = " << pc.rate << " ("
      << engine::layout_name(pc.layout) << ", " << engine::policy_name(pc.policy) << "). Sample buffers keep "
      << (keep == engine::Keep::all ? "a node for every sample along the ray, as the paper's" : "the visible samples only")
-     << ". Each step: median of " << runs << " runs after " << ro.warmup
+     << ". Rays: exact and the sample buffers stop once T < " << p.scene.termination << "; vp "
+     << (rays == engine::VpRays::full
+             ? "where its net is full (T <= " + fmt(engine::CarryTable(pc.rate * pc.rate).full_at(), 3) +
+                   "), continuing a ray when an edit reopens cells"
+             : rays == engine::VpRays::threshold ? "at the same threshold, dropping what an edit leaves behind a full net"
+                                                 : "at the same threshold, keeping everything")
+     << " (`--vp-rays " << engine::vp_rays_name(rays) << "`). Each step: median of " << runs << " runs after " << ro.warmup
      << " warm-up, methods interleaved; steps apply cumulatively. Made by `harness/run table1"
      << (scale != 1 ? " --scale " + std::to_string(scale) : std::string()) << "`.\n\n"
      << "| step | paper VP s | paper SB s | paper (SB-VP)/VP | vp s | sb s | sb-array s | exact s | (sb-vp)/vp | "

@@ -112,6 +112,13 @@ engine::Keep parse_keep(const std::string& s, const std::string& where) {
   throw datasets::InputError(where, "sample-buffer samples must be all or visible, not '" + s + "'");
 }
 
+engine::VpRays parse_vp_rays(const std::string& s, const std::string& where) {
+  if (s == "full") return engine::VpRays::full;
+  if (s == "threshold") return engine::VpRays::threshold;
+  if (s == "keep") return engine::VpRays::keep;
+  throw datasets::InputError(where, "vp rays must be full, threshold or keep, not '" + s + "'");
+}
+
 engine::PlaneConfig plane_config_from(const Args& a) {
   engine::PlaneConfig pc;
   pc.rate = static_cast<int>(a.get_int("rate", 8, 2, 64));

@@ -7,6 +7,7 @@
 
 #include <glm/vec3.hpp>
 
+#include "engine/renderer.h"
 #include "engine/scene.h"
 #include "engine/virtual_plane.h"
 #include "harness/args.h"
@@ -38,5 +39,6 @@ engine::Layout parse_layout(const std::string& s, const std::string& where);
 engine::Policy parse_policy(const std::string& s, const std::string& where);
 engine::PathKind parse_path(const std::string& s, const std::string& where);
 engine::Keep parse_keep(const std::string& s, const std::string& where);  // all | visible
+engine::VpRays parse_vp_rays(const std::string& s, const std::string& where);  // full | threshold | keep
 
 }  // namespace vplane::harness

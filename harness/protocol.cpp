@@ -78,7 +78,7 @@ Protocol parse_protocol(const std::string& json_text, const std::string& path) {
   if (!j.is_object()) fail(p, "a protocol must be a JSON object");
   only_keys(p, j,
             {"volume", "tf", "camera", "rate", "layout", "policy", "path", "runs", "methods", "steps", "step",
-             "termination", "brick", "shading", "out", "sb_samples"},
+             "termination", "brick", "shading", "out", "sb_samples", "vp_rays"},
             "protocol");
   // Volume.
   if (!j.contains("volume")) fail(p, "missing \"volume\" (a file name or {\"phantom\": \"sloth\"})");
@@ -138,6 +138,7 @@ Protocol parse_protocol(const std::string& json_text, const std::string& path) {
   if (j.contains("policy")) p.plane.policy = parse_policy(text(p, j["policy"], "policy"), p.path);
   if (j.contains("path")) p.plane.path = parse_path(text(p, j["path"], "path"), p.path);
   if (j.contains("sb_samples")) p.sb_samples = parse_keep(text(p, j["sb_samples"], "sb_samples"), p.path);
+  if (j.contains("vp_rays")) p.vp_rays = parse_vp_rays(text(p, j["vp_rays"], "vp_rays"), p.path);
   if (j.contains("step")) {
     p.scene.step = number(p, j["step"], "step");
     if (!(p.scene.step > 0.0)) fail(p, "step must be > 0");

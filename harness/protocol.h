@@ -40,6 +40,7 @@ struct Protocol {
   engine::SceneOptions scene;
   engine::PlaneConfig plane;
   engine::Keep sb_samples = engine::Keep::all;
+  engine::VpRays vp_rays = engine::VpRays::full;  // where vp's rays stop (RendererOptions::vp_rays)
   int runs = 5;
   std::vector<engine::Method> methods;
   std::vector<ProtocolStep> steps;
@@ -62,6 +63,7 @@ std::vector<ResolvedStep> resolve_steps(const Protocol& p, const engine::Scene& 
 
 // The paper's Table I protocol on the scale-S sloth phantom, regions from
 // its geometry (harness/cmd_table1.cpp; also used by `vplane scaling`).
-Protocol table1_protocol(int scale, int runs, const engine::PlaneConfig& plane, engine::Keep sb_samples);
+Protocol table1_protocol(int scale, int runs, const engine::PlaneConfig& plane, engine::Keep sb_samples,
+                         engine::VpRays vp_rays = engine::VpRays::full);
 
 }  // namespace vplane::harness

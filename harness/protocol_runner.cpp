@@ -142,6 +142,7 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
   engine::RendererOptions ro;
   ro.plane = p.plane;
   ro.sb_samples = p.sb_samples;
+  ro.vp_rays = p.vp_rays;
   std::vector<std::unique_ptr<engine::Renderer>> current(p.methods.size());
   // The truth of each family (exact for ray casting, splat-exact for
   // splatting): the listed method's image, or an untimed reference.
@@ -246,7 +247,8 @@ std::string steps_markdown(const Protocol& p, const ProtocolRun& run) {
      << "; initial level " << run.level << "; virtual plane K = " << p.plane.rate << " ("
      << engine::layout_name(p.plane.layout) << ", " << engine::policy_name(p.plane.policy) << "); sample buffers keep "
      << (p.sb_samples == engine::Keep::all ? "every sample" : "the visible samples") << "; sample step " << p.scene.step
-     << " voxel; early termination at T < " << p.scene.termination << "; " << p.runs
+     << " voxel; early termination at T < " << p.scene.termination << " (vp: rays " << engine::vp_rays_name(p.vp_rays)
+     << ")" << "; " << p.runs
      << " runs per step, median seconds.\n\n"
      << "| step | method | median s | min s | max s | samples | cells written | nodes visited | bytes | rmse | max error | pixels outside bound |\n"
      << "|---|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";

@@ -408,6 +408,7 @@ bad_protocol "protocol unknown method" "magic" '{"volume": "sloth.vdb", "methods
 bad_protocol "protocol unknown op" "twirl" '{"volume": "sloth.vdb", "methods": ["vp"], "steps": [{"op": "render"}, {"op": "twirl"}]}'
 bad_protocol "protocol unknown class" "bogus" '{"volume": "sloth.vdb", "methods": ["vp"], "steps": [{"op": "render"}, {"op": "reduce", "classes": ["bogus"], "factor": 0.5}]}'
 bad_protocol "protocol region outside" "outside" '{"volume": "sloth.vdb", "methods": ["vp"], "steps": [{"op": "render"}, {"op": "reduce", "region": [0, 0, 129, 10], "factor": 0.5}]}'
+bad_protocol "protocol vp rays" "sideways" '{"volume": "sloth.vdb", "vp_rays": "sideways", "methods": ["vp"], '"$steps"'}'
 bad_protocol "protocol rate 65" "rate" '{"volume": "sloth.vdb", "rate": 65, "methods": ["vp"], '"$steps"'}'
 bad_protocol "protocol rate 1" "rate" '{"volume": "sloth.vdb", "rate": 1, "methods": ["vp"], '"$steps"'}'
 bad_protocol "protocol step 0" "step" '{"volume": "sloth.vdb", "step": 0, "methods": ["vp"], '"$steps"'}'
@@ -447,7 +448,7 @@ rm -rf slow slow.json
 mkdir t1 mem
 ok "table1" table1 --runs 1 --warmup 0 --no-images --out t1 2>/dev/null
 if [ "$(grep -vc '^#' t1/table1.csv)" -eq 17 ] && grep -q '^step,method,median_s,min_s,max_s,samples,cells_written,bytes,rmse,max_abs_error' t1/table1.csv &&
-  grep -q '^## Targets' t1/table1.md && grep -q '| initial | 319 | 340 |' t1/table1.md; then
+  grep -q '^## Targets' t1/table1.md && grep -q '| initial | 319 | 340 |' t1/table1.md && grep -q 'vp-rays full' t1/table1.md; then
   passed=$((passed + 1)); else fail "table1: table1.csv or table1.md incomplete"; fi
 ok "memory" memory --size 4 --out mem 2>/dev/null
 if [ "$(grep -vc '^#' mem/memory.csv)" -eq 29 ] &&
@@ -456,6 +457,7 @@ if [ "$(grep -vc '^#' mem/memory.csv)" -eq 29 ] &&
 rm -rf t1 mem
 bad "table1 bad scale" "--scale" table1 --scale 9 --no-images --out .
 bad "table1 bad rate" "--rate" table1 --rate 1 --no-images --out .
+bad "table1 bad vp rays" "--vp-rays" table1 --vp-rays sideways --no-images --out .
 bad "memory bad size" "--size" memory --size 1 --out .
 bad "memory missing directory" "no/dir" memory --out no/dir
 
