@@ -13,6 +13,14 @@
 
 namespace vplane::engine {
 
+namespace plane_detail {
+// An invariant a test may break in a pixel, to see validate() name it: a
+// sample's cell count, which sample owns a cell (a run boundary on the
+// Bayer path), a link of the faithful net, a stored opacity, a stored
+// transmittance.
+enum class Corruption : std::uint8_t { count, owner, link, opacity, transmittance };
+}  // namespace plane_detail
+
 struct VirtualPlane::Impl {
   virtual ~Impl() = default;
   explicit Impl(const PlaneConfig& c) : config(c), path(c.rate, c.path) {}
@@ -55,6 +63,16 @@ struct VirtualPlane::Impl {
   virtual PlaneBytes bytes() const = 0;
   virtual std::size_t allocated_pixels() const = 0;
   virtual std::string validate() const = 0;
+  // Breaks `what` in pixel (x, y) (tests only); false when the layout has
+  // no such thing or the pixel too few owning samples.
+  virtual bool corrupt(int x, int y, plane_detail::Corruption what) = 0;
+};
+
+// What tests reach behind the interface with.
+struct PlaneTesting {
+  static bool corrupt(VirtualPlane& v, int x, int y, plane_detail::Corruption what) {
+    return v.impl_->corrupt(x, y, what);
+  }
 };
 
 namespace plane_detail {

@@ -520,6 +520,42 @@ class RunPlane final : public VirtualPlane::Impl {
   std::size_t allocated_pixels() const override {
     return static_cast<std::size_t>(std::count_if(pixels_.begin(), pixels_.end(), [](const Block* b) { return b; }));
   }
+  bool corrupt(int x, int y, plane_detail::Corruption what) override {
+    Block* b = find(x, y);
+    if (!b) return false;
+    SampleRecord* r = b->recs();
+    std::size_t j = 0;
+    while (j < b->size && r[j].count == 0) ++j;
+    if (j == b->size) return false;
+    using C = plane_detail::Corruption;
+    switch (what) {
+      case C::count:
+        ++r[j].count;
+        return true;
+      case C::owner: {
+        // The last position of j's run goes to the next owner: runs stay
+        // consistent, the carry counts do not.
+        std::size_t k = j + 1;
+        while (k < b->size && r[k].count == 0) ++k;
+        if (k == b->size) return false;
+        --r[j].slot;
+        --r[j].count;
+        for (std::size_t i = j + 1; i < k; ++i) r[i].slot = r[j].slot;
+        ++r[k].count;
+        return true;
+      }
+      case C::link:
+        return false;  // no links: cells are implied by the runs
+      case C::opacity:
+        r[j].opacity = 0.0f;
+        return true;
+      case C::transmittance:
+        b->trans()[b->size - 1] *= 0.5;
+        return true;
+    }
+    return false;
+  }
+
   std::string validate() const override {
     for (int y = 0; y < config.height; ++y)
       for (int x = 0; x < config.width; ++x) {

@@ -5,6 +5,7 @@
 #include "engine/virtual_plane.h"
 
 #include <algorithm>
+#include <type_traits>
 #include <cmath>
 #include <numeric>
 #include <stdexcept>
@@ -998,8 +999,58 @@ class PlaneT final : public VirtualPlane::Impl {
     }
     for (int pos = 0; pos < p.vacant_from; ++pos)
       if (L::vacant(p, path.cell(pos))) return "vacant cell before vacant_from";
+    double t = 1.0;
+    for (const SampleRecord& r : p.samples) t = absorb(t, r.opacity);
+    if (t != p.t) return "pixel transmittance differs from its records' product";
     return L::validate(p, path, x, y);
   }
+
+ public:
+  bool corrupt(int x, int y, plane_detail::Corruption what) override {
+    Pixel* p = find(x, y);
+    if (!p) return false;
+    std::size_t j = 0;
+    while (j < p->samples.size() && p->samples[j].count == 0) ++j;
+    if (j == p->samples.size()) return false;
+    int cell = -1;  // the first cell along the path owned by sample j
+    for (int pos = 0; pos < path.cells() && cell < 0; ++pos)
+      if (L::owner(*p, path.cell(pos)) == static_cast<std::int64_t>(j)) cell = path.cell(pos);
+    using C = plane_detail::Corruption;
+    switch (what) {
+      case C::count:
+        ++p->samples[j].count;
+        return true;
+      case C::owner:
+        if constexpr (std::is_same_v<L, FaithfulLayout>) {
+          p->cells[static_cast<std::size_t>(cell)].object_num = static_cast<int>(p->samples.back().id + 1);
+        } else {
+          p->slot_sample.push_back(no_sample);  // a slot no sample holds
+          p->cells[static_cast<std::size_t>(cell)] = static_cast<std::uint16_t>(p->slot_sample.size() - 1);
+        }
+        return true;
+      case C::link:
+        if constexpr (std::is_same_v<L, FaithfulLayout>) {
+          VirtualCell& v = p->cells[static_cast<std::size_t>(cell)];
+          if (p->samples[j].count >= 2) {
+            v.nearx = v.neary = -1;  // the chain stops short
+          } else {
+            if (v.hindx < 0) return false;
+            v.hindx = v.hindy = -1;  // the owners behind are cut off
+          }
+          return true;
+        }
+        return false;
+      case C::opacity:
+        p->samples[j].opacity = 0.0f;
+        return true;
+      case C::transmittance:
+        p->t = p->t > 0.0 ? p->t * 0.5 : 0.5;
+        return true;
+    }
+    return false;
+  }
+
+ private:
 };
 
 }  // namespace

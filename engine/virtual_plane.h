@@ -230,6 +230,7 @@ class VirtualPlane {
   struct Impl;
 
  private:
+  friend struct PlaneTesting;  // engine/plane_impl.h: corrupting a pixel, to test validate()
   explicit VirtualPlane(std::unique_ptr<Impl> impl);
   std::unique_ptr<Impl> impl_;
 };

@@ -14,6 +14,7 @@
 #include <vector>
 
 #include "engine/compositor.h"
+#include "engine/plane_impl.h"
 #include "engine/search_path.h"
 #include "engine/tool_math.h"
 #include "engine/virtual_plane.h"
@@ -767,4 +768,63 @@ TEST(VirtualPlane, RegionEditsMakeNoHeapAllocation) {
   EXPECT_EQ(heap_allocations.load() - before, 0u);
   EXPECT_GT(edited, 500u);
   ASSERT_EQ(vp.validate(), "");
+}
+
+// validate() catches each invariant broken behind the interface, with a
+// message that names it, and a clone taken before stays valid. Both
+// layouts, both paths, both policies.
+TEST(VirtualPlane, ValidateNamesEachBrokenInvariant) {
+  using vplane::engine::PlaneTesting;
+  using C = vplane::engine::plane_detail::Corruption;
+  struct Case {
+    C what;
+    const char* name;
+  };
+  const Case cases[] = {{C::count, "count"}, {C::owner, "owner"}, {C::link, "link"}, {C::opacity, "opacity"},
+                        {C::transmittance, "transmittance"}};
+  std::mt19937_64 rng(41);
+  for (Layout lay : {Layout::faithful, Layout::compact})
+    for (PathKind path : {PathKind::scan, PathKind::bayer})
+      for (Policy pol : {Policy::carry, Policy::paper})
+        for (const Case& c : cases) {
+          const bool runs = lay == Layout::compact && path == PathKind::bayer;
+          // What each layout can have broken, and the words validate() must use.
+          std::string want;
+          switch (c.what) {
+            case C::count: want = runs ? "sample count differs from its run" : "sample count differs from its cells"; break;
+            case C::owner:
+              if (runs && pol == Policy::paper) continue;  // the paper's counts are not a function of the opacities
+              want = runs ? "count differs from the carry policy's" : "cell owned by an unknown sample";
+              break;
+            case C::link:
+              if (lay != Layout::faithful) continue;
+              want = "links";
+              break;
+            case C::opacity:
+              want = runs ? "prefix transmittance differs" : pol == Policy::carry ? "count differs from the carry policy's"
+                                                                                  : "pixel transmittance differs";
+              break;
+            case C::transmittance:
+              want = runs ? "prefix transmittance differs" : "pixel transmittance differs";
+              break;
+          }
+          VirtualPlane vp(PlaneConfig{2, 2, 4, lay, pol, path});
+          // Rays of opaque samples, so that several own cells.
+          for (int p = 0; p < 4; ++p) {
+            std::vector<Sample> s;
+            for (int i = 0; i < 8; ++i)
+              s.push_back(Sample{glm::vec3(0.2f * (i % 5)), 0.2 + 0.05 * (rng() % 4), static_cast<std::uint8_t>(i % 3),
+                                 static_cast<std::uint32_t>(16 * (i + 1))});
+            vp.fill(p % 2, p / 2, s);
+          }
+          ASSERT_EQ(vp.validate(), "");
+          const VirtualPlane before = vp.clone();
+          ASSERT_TRUE(PlaneTesting::corrupt(vp, 1, 1, c.what))
+              << layout_name(lay) << " " << path_kind_name(path) << " " << policy_name(pol) << " " << c.name;
+          const std::string e = vp.validate();
+          EXPECT_NE(e.find("pixel (1, 1)"), std::string::npos) << e;
+          EXPECT_NE(e.find(want), std::string::npos)
+              << layout_name(lay) << " " << path_kind_name(path) << " " << policy_name(pol) << " " << c.name << ": " << e;
+          EXPECT_EQ(before.validate(), "");
+        }
 }
