@@ -3,6 +3,7 @@
 // within the carry policy's bound, the cells keep their invariants, and both
 // layouts give identical images.
 #include <gtest/gtest.h>
+#include <glm/common.hpp>
 
 #include <atomic>
 #include <cmath>
@@ -827,4 +828,75 @@ TEST(VirtualPlane, ValidateNamesEachBrokenInvariant) {
               << layout_name(lay) << " " << path_kind_name(path) << " " << policy_name(pol) << " " << c.name << ": " << e;
           EXPECT_EQ(before.validate(), "");
         }
+}
+
+// The carry policy's colour error, computed here without the plane: with
+// F_j = 1 - T_j (the product of (1 - O) multiplied here), c_j = round(N F_j)
+// and d_j = c_j / N - F_j, the plane's colour minus the exact composite of
+// the same 8-bit colours is sum_j d_j (C_j - C_{j+1}) (Abel summation),
+// which the plane must reproduce to float rounding. Its absolute value is
+// at most sum_j |d_j| |C_j - C_{j+1}|, which is at most carry_bound =
+// TV / 2N (checked against the total variation summed here). Rays of random
+// colours (large TV) and of smooth colours (TV near C, where the bound is
+// C / 2N and bites).
+TEST(CarryBound, TheErrorIsTheAbelSumOfTheCountsRounding) {
+  std::mt19937_64 rng(43);
+  std::uniform_real_distribution<float> u(0.0f, 1.0f);
+  for (Layout lay : {Layout::faithful, Layout::compact})
+    for (int k : {4, 8, 16})
+      for (int trial = 0; trial < 60; ++trial) {
+        const int n = k * k;
+        std::vector<Sample> ray = random_ray(rng, 1 + static_cast<int>(rng() % 40), 16);
+        const bool smooth = trial % 2 == 1;
+        if (smooth) {  // one colour, drifting slowly: TV about the colour itself
+          const glm::vec3 c0(u(rng), u(rng), u(rng));
+          for (std::size_t i = 0; i < ray.size(); ++i)
+            ray[i].colour = glm::clamp(c0 + glm::vec3(0.002f * static_cast<float>(i)), 0.0f, 1.0f);
+        }
+        VirtualPlane vp(PlaneConfig{1, 1, k, lay, Policy::carry, PathKind::bayer});
+        vp.fill(0, 0, ray);
+        const glm::vec4 px = vp.pixel(0, 0);
+        double t = 1.0;
+        std::vector<double> d;
+        std::vector<glm::dvec3> col;
+        glm::dvec3 exact(0.0);
+        for (const Sample& s : ray) {
+          const float o = static_cast<float>(sanitize_opacity(s.opacity));
+          const glm::dvec3 c(quantize_channel(s.colour.r) / 255.0, quantize_channel(s.colour.g) / 255.0,
+                             quantize_channel(s.colour.b) / 255.0);
+          exact += c * (t * double(o));
+          t *= 1.0 - double(o);
+          const double f = 1.0 - t;
+          d.push_back(std::floor(n * f + 0.5) / n - f);
+          col.push_back(c);
+        }
+        for (int ch = 0; ch < 3; ++ch) {
+          double abel = 0.0, sharp = 0.0, tv = 0.0;
+          for (std::size_t j = 0; j < col.size(); ++j) {
+            const double next = j + 1 < col.size() ? col[j + 1][ch] : 0.0;
+            abel += d[j] * (col[j][ch] - next);
+            sharp += std::abs(d[j]) * std::abs(col[j][ch] - next);
+            tv += std::abs(col[j][ch] - next);
+            ASSERT_LE(std::abs(d[j]), 0.5 / n + 1e-12);
+          }
+          const double err = double(px[ch]) - exact[ch];
+          // The plane's colour is a float: 2^-24 relative, plus the sums here.
+          ASSERT_NEAR(err, abel, 1e-6) << layout_name(lay) << " K " << k << " trial " << trial << " ch " << ch;
+          ASSERT_LE(sharp, tv / (2.0 * n) + 1e-12);
+          ASSERT_LE(std::abs(abel), sharp + 1e-12);
+          if (ch == 0) {
+            double worst = 0.0;
+            for (int c2 = 0; c2 < 3; ++c2) {
+              double tv2 = 0.0;
+              for (std::size_t j = 0; j < col.size(); ++j)
+                tv2 += std::abs(col[j][c2] - (j + 1 < col.size() ? col[j + 1][c2] : 0.0));
+              worst = std::max(worst, tv2);
+            }
+            ASSERT_NEAR(vplane::engine::carry_bound(vp.samples(0, 0), n), worst / (2.0 * n), 1e-12);
+            ASSERT_NEAR(vplane::engine::carry_bound(std::span<const Sample>(ray), n), worst / (2.0 * n), 1e-12);
+          }
+          if (smooth) ASSERT_LE(tv, 1.2);  // the bound bites: at most 0.6 / N
+        }
+        ASSERT_NEAR(double(px.a), 1.0 - t + d.back(), 1e-6);
+      }
 }
