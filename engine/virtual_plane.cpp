@@ -1096,26 +1096,16 @@ EditStats VirtualPlane::intensify(int x, int y, std::uint32_t id, double o) {
   return set_opacity(x, y, id, o);
 }
 EditStats VirtualPlane::refine(int x, int y, std::span<const Replacement> r) { return impl_->refine(x, y, r); }
-// Both implementations edit pixel by pixel (Impl::scale_at); the checks,
-// the rectangle, the mask and the continuations are here, once.
+// The whole-plane edit is the region edit, its reopened pixels listed.
 EditStats VirtualPlane::scale_opacity(const Selection& sel, double factor) {
-  EditStats st;
-  plane_detail::check_factor(factor);
-  const PlaneConfig& c = config();
-  if (sel.mask && sel.mask->size() != static_cast<std::size_t>(c.width) * c.height)
-    throw std::invalid_argument("virtual plane: the selection mask must have one entry per pixel");
-  const std::uint64_t folded = sel.folded ? sel.folded : fold_classes(sel.classes);
-  const int x0 = std::max(sel.x0, 0), y0 = std::max(sel.y0, 0);
-  const int x1 = std::min(sel.x1, c.width), y1 = std::min(sel.y1, c.height);
-  for (int y = y0; y < y1; ++y)
-    for (int x = x0; x < x1; ++x) {
-      if (sel.mask && !(*sel.mask)[static_cast<std::size_t>(y) * c.width + x]) continue;
-      const std::size_t reopened = st.reopened;
-      impl_->scale_at(x, y, sel, folded, factor, st);
-      if (st.reopened > reopened) st.continuations.push_back({x, y, cells_per_pixel() - impl_->filled(x, y)});
-    }
+  std::vector<PixelChange> changed;
+  EditStats st = scale_region(sel, factor, changed);
+  for (const PixelChange& p : changed)
+    if (p.reopened) st.continuations.push_back({p.x, p.y, cells_per_pixel() - impl_->filled(p.x, p.y)});
   return st;
 }
+// Both implementations edit row by row (Impl::scale_row); the checks, the
+// rectangle and the mask's size are here, once.
 EditStats VirtualPlane::scale_region(const Selection& sel, double factor, std::vector<PixelChange>& changed) {
   EditStats st;
   plane_detail::check_factor(factor);
