@@ -359,3 +359,57 @@ TEST(Scene, OpacityIsPerVoxelWhateverTheSpacing) {
       }
     }
 }
+
+// The sampler and the shading against numbers, not against another
+// method: a linear field v = 100 + 3 i + 2 j + 5 k (voxel indices) is
+// reproduced exactly by trilinear interpolation, its world gradient is
+// (3 / sx, 2 / sy, 5 / sz), and under the headlight of an ortho-z ray every
+// sample's colour is C (ambient + diffuse n.l) + specular (n.l)^shininess
+// with n.l = |g_z| / |g|; its opacity is the transfer function's ramp at v,
+// corrected for the step. With and without the gradient bricks, at two
+// z spacings (which turn the gradient).
+TEST(Scene, ShadingOfALinearFieldIsTheBlinnPhongFormula) {
+  const auto tf = datasets::TransferFunction::parse(
+      R"({"unit_distance": 1.0, "classes": [{"name": "ramp", "range": [0, 1000], "color": [0.8, 0.6, 0.4],
+          "opacity": [[0, 0.001], [1000, 0.101]]}]})",
+      "linear.tf.json");
+  for (double sz : {1.0, 2.0})
+    for (bool bricks : {true, false}) {
+      const datasets::Dims d{16, 16, 40};
+      auto v = std::make_shared<datasets::Volume>(d, 0.0f);
+      v->set_spacing(glm::dvec3(1.0, 1.0, sz));
+      for (std::int64_t k = 0; k < d.z; ++k)
+        for (std::int64_t j = 0; j < d.y; ++j)
+          for (std::int64_t i = 0; i < d.x; ++i) v->at(i, j, k) = static_cast<float>(100 + 3 * i + 2 * j + 5 * k);
+      engine::SceneOptions o;
+      o.termination = 0.0;
+      o.gradient_bricks = bricks;
+      const engine::Scene s(engine::Camera::ortho_z(d, v->spacing()), {{v, 1, "full"}}, tf, o);
+      const engine::ShadingOptions& sh = o.shading;
+      const glm::dvec3 g(3.0, 2.0, 5.0 / sz);
+      const double ndl = std::abs(g.z) / glm::length(g);
+      std::vector<engine::Sample> out;
+      engine::Counters c;
+      const int px = 7, py = 6;
+      s.walk({}, px, py, 0, 0.0, out, c);
+      const engine::Ray ray = s.camera().ray(px, py);
+      int checked = 0;
+      for (const engine::Sample& q : out) {
+        const glm::dvec3 p = ray.origin + ray.dir * ((q.id + 0.5) * s.step_world());
+        const glm::dvec3 u = p / v->spacing() - 0.5;  // voxel coordinates of the sample
+        // Away from the faces, where the central differences clamp.
+        if (u.x < 1.0 || u.y < 1.0 || u.z < 1.0 || u.x > d.x - 2.0 || u.y > d.y - 2.0 || u.z > d.z - 2.0) continue;
+        const double value = 100 + 3 * u.x + 2 * u.y + 5 * u.z;
+        const double ramp = 0.001 + 0.1 * value / 1000.0;
+        const double ratio = s.step_world() / sz;  // the step in voxels of z along an ortho-z ray
+        EXPECT_NEAR(q.opacity, 1.0 - std::pow(1.0 - ramp, ratio), 2e-6) << "key " << q.id;
+        const glm::dvec3 base(0.8, 0.6, 0.4);
+        for (int ch = 0; ch < 3; ++ch) {
+          const double want = std::min(1.0, base[ch] * (sh.ambient + sh.diffuse * ndl) + sh.specular * std::pow(ndl, sh.shininess));
+          EXPECT_NEAR(q.colour[ch], want, 2e-5) << "sz " << sz << " bricks " << bricks << " key " << q.id << " ch " << ch;
+        }
+        ++checked;
+      }
+      EXPECT_GT(checked, 20) << "sz " << sz;
+    }
+}
