@@ -667,12 +667,20 @@ TEST(VirtualPlane, ReductionsAndIntensificationsMakeNoHeapAllocation) {
   sel.classes.set(0).set(3);
   sel.folded = fold_classes(sel.classes);
   sel.id_lo = 100;
+  // Pixel by pixel, then by region (the list of changed pixels keeps its capacity).
+  std::vector<PixelChange> changed;
+  changed.reserve(256);
   const std::size_t before = heap_allocations.load();
-  std::size_t edited = 0;
+  std::size_t edited = 0, by_region = 0;
   for (int round = 0; round < 6; ++round)
     for (int p = 0; p < 256; ++p) edited += vp.scale_pixel(p % 16, p / 16, sel, round % 2 ? 0.2 : 3.0).pixels;
+  for (int round = 0; round < 6; ++round) {
+    changed.clear();
+    by_region += vp.scale_region(sel, round % 2 ? 0.2 : 3.0, changed).pixels;
+  }
   EXPECT_EQ(heap_allocations.load() - before, 0u);
   EXPECT_GT(edited, 500u);
+  EXPECT_GT(by_region, 500u);
   ASSERT_EQ(vp.validate(), "");
 }
 
@@ -746,29 +754,6 @@ TEST(VirtualPlane, RegionEditEqualsThePixelEdits) {
             ASSERT_EQ(a.validate(), "");
           }
         }
-}
-
-TEST(VirtualPlane, RegionEditsMakeNoHeapAllocation) {
-  if (!VPLANE_COUNTS_ALLOCATIONS) GTEST_SKIP() << "allocations are not counted under AddressSanitizer";
-  PlaneConfig cfg{16, 16, 8, Layout::compact, Policy::carry, PathKind::bayer};
-  cfg.stop_at_full = true;
-  VirtualPlane vp(cfg);
-  std::mt19937_64 rng(17);
-  for (int p = 0; p < 256; ++p) vp.fill(p % 16, p / 16, random_ray(rng, 40, 16));
-  Selection sel;
-  sel.classes.set(0).set(3);
-  sel.folded = fold_classes(sel.classes);
-  std::vector<PixelChange> changed;
-  changed.reserve(256);
-  const std::size_t before = heap_allocations.load();
-  std::size_t edited = 0;
-  for (int round = 0; round < 6; ++round) {
-    changed.clear();
-    edited += vp.scale_region(sel, round % 2 ? 0.2 : 3.0, changed).pixels;
-  }
-  EXPECT_EQ(heap_allocations.load() - before, 0u);
-  EXPECT_GT(edited, 500u);
-  ASSERT_EQ(vp.validate(), "");
 }
 
 // validate() catches each invariant broken behind the interface, with a
