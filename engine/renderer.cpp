@@ -1,5 +1,6 @@
 #include "engine/renderer.h"
 
+#include <algorithm>
 #include <cmath>
 #include <sstream>
 #include <stdexcept>
@@ -137,6 +138,17 @@ void refined_segments(const Scene& scene, const SceneState& before, const Refine
   const std::uint32_t f_max = static_cast<std::uint32_t>(scene.factor(scene.levels() - 1));
   const std::uint32_t hi = std::min(r.key_hi, end);
   const int fr = scene.factor(r.level);
+  // A pixel no earlier refinement covers has one level along its ray: one
+  // span, from the first segment at or past key_lo to the one holding hi - 1.
+  if (std::none_of(before.refinements.begin(), before.refinements.end(),
+                   [&](const Refinement& e) { return e.region.contains(x, y, scene.width()); })) {
+    const auto f = static_cast<std::uint32_t>(scene.factor(scene.pixel_level(before, x, y)));
+    if (f <= static_cast<std::uint32_t>(fr) || r.key_lo >= hi) return;
+    const std::uint32_t lo = (r.key_lo + f - 1) / f * f;
+    const std::uint64_t end_key = (std::uint64_t(hi) + f - 1) / f * f;
+    if (lo < hi) out.push_back({lo, static_cast<std::uint32_t>(end_key)});
+    return;
+  }
   for (std::uint32_t j = r.key_lo - r.key_lo % f_max; j < hi;) {
     const Scene::Segment seg = scene.segment(before, x, y, j);
     const int f = scene.factor(seg.level);

@@ -152,14 +152,14 @@ class VpRenderer final : public Renderer {
     added.clear();
     const auto recs = plane_->samples(x, y);
     std::size_t f = 0;
+    auto it = recs.begin();  // segments come front to back: the records are met in order
     for (const KeySpan& k : runs)
       for (std::uint32_t s = k.lo; s < k.hi;) {
         const Scene::Segment seg = scene_.segment(before, x, y, s);
         const std::uint32_t end = s + static_cast<std::uint32_t>(scene_.factor(seg.level));
         const std::size_t f0 = f;
         while (f < fine.size() && fine[f].id < end) ++f;
-        const auto it = std::lower_bound(recs.begin(), recs.end(), s,
-                                         [](const SampleRecord& a, std::uint32_t v) { return a.id < v; });
+        while (it != recs.end() && it->id < s) ++it;
         if (it != recs.end() && it->id == s)
           reps.push_back({s, std::span<const Sample>(fine.data() + f0, f - f0)});
         else
