@@ -128,9 +128,12 @@ class Renderer {
 };
 
 enum class VpRays : std::uint8_t {
-  // Rays stop where the net is full (no later sample can own a cell);
-  // edits and refinements drop what they leave behind a full net, and a
-  // later edit that reopens cells continues the ray.
+  // Rays stop a little behind the point where the net is full (no later
+  // sample can own a cell): where the transmittance falls to a quarter of
+  // the full net's (full_reserve), the reserve an edit that raises it up
+  // to 4 x finds in the plane. Edits and refinements drop what they leave
+  // behind a full net, and a later edit that reopens cells continues the
+  // ray.
   full,
   // Rays run to the scene's threshold, as the other methods' do, so that a
   // reduction finds the samples behind a full net in the plane instead of
@@ -141,6 +144,10 @@ enum class VpRays : std::uint8_t {
   keep,
 };
 std::string_view vp_rays_name(VpRays);
+// VpRays::full's reserve, as a factor on the full net's transmittance,
+// chosen by measurement (results/README.md: 1, 0.5, 0.25 and 0.1 side by
+// side).
+inline constexpr double full_reserve = 0.25;
 
 struct RendererOptions {
   PlaneConfig plane;  // vp: rate, layout, policy, path (width/height from the scene)
@@ -152,9 +159,10 @@ struct RendererOptions {
   SplatOptions splat;
   // vp, carry policy: where rays stop and what the plane keeps behind a
   // full net. The images are the same bit for bit in every mode. Rays
-  // stop at the full net by default: 8 % fewer samples in the sloth's
-  // first render, which brings it under exact's time, against a reduction
-  // that continues the rays it reopens (results/README.md).
+  // stop just behind the full net by default: 5 % fewer samples in the
+  // sloth's first render, which brings it level with exact's time, and a
+  // reserve that spares the Table I reduction its re-walks
+  // (results/README.md).
   VpRays vp_rays = VpRays::full;
 };
 

@@ -110,8 +110,9 @@ int cmd_table1(Args& args) {
         "(default 5) after W warm-up runs (default 1), methods interleaved. Writes DIR/table1.csv,\n"
         "DIR/table1.md and the step images in DIR/table1/ (DIR default: results, or\n"
         "$VPLANE_ROOT/results under harness/run); harness/plots.py table1 makes table1.png.\n"
-        "--vp-rays: where vp's rays stop: full (default) where the net is full, continued when an edit\n"
-        "reopens cells; threshold at the scene's termination, as the other methods, so that a reduction\n"
+        "--vp-rays: where vp's rays stop: full (default) a reserve behind where the net is full (at a\n"
+        "quarter of its transmittance), continued when an edit reopens cells past it; threshold at the\n"
+        "scene's termination, as the other methods, so that a reduction\n"
         "finds the samples behind a full net in the plane; keep: the same, nothing dropped.\n");
     return 0;
   }
@@ -153,8 +154,10 @@ int cmd_table1(Args& args) {
      << (keep == engine::Keep::all ? "a node for every sample along the ray, as the paper's" : "the visible samples only")
      << ". Rays: exact and the sample buffers stop once T < " << p.scene.termination << "; vp "
      << (rays == engine::VpRays::full
-             ? "where its net is full (T <= " + fmt(engine::CarryTable(pc.rate * pc.rate).full_at(), 3) +
-                   "), continuing a ray when an edit reopens cells"
+             ? "a reserve behind where its net is full (T <= " +
+                   fmt(engine::CarryTable(pc.rate * pc.rate).full_at(), 3) + "): once T < " +
+                   fmt(engine::CarryTable(pc.rate * pc.rate).full_below() * engine::full_reserve, 3) +
+                   ", continuing a ray when an edit reopens cells past it"
              : rays == engine::VpRays::threshold ? "at the same threshold, dropping what an edit leaves behind a full net"
                                                  : "at the same threshold, keeping everything")
      << " (`--vp-rays " << engine::vp_rays_name(rays) << "`). Each step: median of " << runs << " runs after " << ro.warmup
