@@ -36,7 +36,7 @@ class VpRenderer final : public Renderer {
         // A reserve behind the full net: the walk goes on until the
         // transmittance is a quarter of the full net's, so that an edit
         // that raises it up to 4 x finds its samples in the plane (Table I:
-        // the reduction continued 9 rays instead of 398, for 3 % more
+        // the reduction continues no ray instead of 398, for 3 % more
         // samples in the first render; results/README.md).
         if (rays == VpRays::full) stop_ = std::max(stop_, full * full_reserve);
       }
