@@ -160,7 +160,7 @@ struct RendererOptions {
   // vp, carry policy: where rays stop and what the plane keeps behind a
   // full net. The images are the same bit for bit in every mode. Rays
   // stop just behind the full net by default: 5 % fewer samples in the
-  // sloth's first render, which brings it to within 3 % of exact.s time, and a
+  // sloth's first render, which brings it to within 3 % of exact's time, and a
   // reserve that spares the Table I reduction its re-walks
   // (results/README.md).
   VpRays vp_rays = VpRays::full;
