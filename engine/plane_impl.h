@@ -33,25 +33,30 @@ struct VirtualPlane::Impl {
   virtual EditStats refine(int x, int y, std::span<const Replacement> r) = 0;
   virtual EditStats insert(int x, int y, std::span<const Sample> s) = 0;
   virtual EditStats drop_behind_full(int, int) { return {}; }
-  virtual void prefetch(int, int) const {}
   virtual std::unique_ptr<Impl> clone() const = 0;
   // The selective edit on one pixel (`folded`: the selection's classes as
-  // fold_classes gives them); VirtualPlane::scale_opacity and scale_pixel
-  // check the call and walk the pixels.
+  // fold_classes gives them); VirtualPlane::scale_pixel and scale_region
+  // check the call, scale_region walks the rows.
   virtual void scale_at(int x, int y, const Selection& sel, std::uint64_t folded, double factor, EditStats& st) = 0;
   // The same over pixels [x0, x1) of row y (the selection's mask, if any,
   // tested here), each changed pixel appended to `changed`.
   virtual void scale_row(int y, int x0, int x1, const Selection& sel, std::uint64_t folded, double factor, EditStats& st,
                          std::vector<PixelChange>& changed) {
     const std::size_t row = static_cast<std::size_t>(y) * static_cast<std::size_t>(config.width);
-    for (int x = x0; x < x1; ++x) {
-      if (sel.mask && !(*sel.mask)[row + static_cast<std::size_t>(x)]) continue;
-      const std::size_t pixels = st.pixels, reopened = st.reopened;
-      st.dropped_from = UINT32_MAX;
-      scale_at(x, y, sel, folded, factor, st);
-      if (st.pixels > pixels || st.dropped_from != UINT32_MAX)
-        changed.push_back({x, y, st.pixels > pixels, st.reopened > reopened, st.dropped_from});
-    }
+    for (int x = x0; x < x1; ++x)
+      if (!sel.mask || (*sel.mask)[row + static_cast<std::size_t>(x)])
+        edit_noting(x, y, st, changed, [&] { scale_at(x, y, sel, folded, factor, st); });
+  }
+  // Runs edit() on pixel (x, y), which adds to `st`, and lists the pixel in
+  // `changed` if it edited a sample or dropped some (st.dropped_from is the
+  // pixel's own meanwhile, and none afterwards).
+  template <class Edit>
+  static void edit_noting(int x, int y, EditStats& st, std::vector<PixelChange>& changed, Edit&& edit) {
+    const std::size_t pixels = st.pixels, reopened = st.reopened;
+    st.dropped_from = UINT32_MAX;
+    edit();
+    if (st.pixels > pixels || st.dropped_from != UINT32_MAX)
+      changed.push_back({x, y, st.pixels > pixels, st.reopened > reopened, st.dropped_from});
     st.dropped_from = UINT32_MAX;
   }
   virtual glm::vec4 pixel(int x, int y) const = 0;

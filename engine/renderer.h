@@ -177,18 +177,13 @@ std::unique_ptr<Renderer> make_renderer(Method method, const Scene& scene, const
 // parallel from 64 pixels on.
 inline constexpr std::int64_t serial_pixels = 1024;
 inline constexpr std::int64_t serial_sampling_pixels = 64;
-// A refinement's cost per pixel varies with how much of its ray it
-// refines: its tiles are smaller, so that two threads share a small region
-// evenly.
-inline constexpr int refine_tile = 2;
 
 // Calls f(x, y, counters) for every pixel of [x0, x1) x [y0, y1), in
 // parallel over tiles (on the calling thread below `serial_below` pixels);
 // the counters are summed into `total`. f must touch only memory of its own
 // pixel.
 template <class F>
-void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f, std::int64_t serial_below = serial_pixels,
-                int tile = 8);
+void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f, std::int64_t serial_below = serial_pixels);
 // Calls f(ya, yb, counters) on bands of rows covering [y0, y1) of a region
 // of `pixels` pixels: one band on the calling thread below serial_pixels,
 // else bands of 8 rows in parallel.

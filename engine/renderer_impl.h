@@ -9,7 +9,7 @@
 namespace vplane::engine {
 
 template <class F>
-void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f, std::int64_t serial_below, int tile) {
+void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f, std::int64_t serial_below) {
   if (x0 >= x1 || y0 >= y1) return;
   if (std::int64_t(x1 - x0) * (y1 - y0) <= serial_below) {
     Counters c;
@@ -22,7 +22,7 @@ void for_pixels(int x0, int y0, int x1, int y1, Counters& total, F&& f, std::int
   // 8 x 8 tiles (one 8^3 brick column of an ortho-z view: 16 x 16 measured
   // 25 % slower from cache misses): each pixel depends only on its own ray, so the image
   // does not depend on how tiles are scheduled; counters are integer sums.
-  tbb::parallel_for(tbb::blocked_range2d<int>(y0, y1, tile, x0, x1, tile), [&](const tbb::blocked_range2d<int>& r) {
+  tbb::parallel_for(tbb::blocked_range2d<int>(y0, y1, 8, x0, x1, 8), [&](const tbb::blocked_range2d<int>& r) {
     Counters& c = local.local();
     for (int y = r.rows().begin(); y < r.rows().end(); ++y)
       for (int x = r.cols().begin(); x < r.cols().end(); ++x) f(x, y, c);
@@ -71,7 +71,7 @@ void Renderer::refine_region(const Refinement& r, Counters& counters, F&& f) {
   state_.refinements.push_back(r);
   for_pixels(
       r.region.x0, r.region.y0, r.region.x1, r.region.y1, counters,
-      [&](int x, int y, Counters& c) { f(x, y, before, r, c); }, serial_sampling_pixels, refine_tile);
+      [&](int x, int y, Counters& c) { f(x, y, before, r, c); }, serial_sampling_pixels);
 }
 
 template <class F>

@@ -10,9 +10,10 @@
 //  * carry policy: after an edit at sample a the counts behind it are
 //    round(N (1 - T_j)) differences again. The pass starts at the first
 //    selected sample (no work in front of it: the prefix transmittances
-//    T_j are kept per record, products of (1 - O), no log1p) and stops where nothing behind can change: the
-//    net full before and after the edit, or an unchanged prefix past the
-//    last edited sample. With PlaneConfig::stop_at_full it also stops where
+//    T_j, products of (1 - O), are kept per record) and stops where
+//    nothing behind can change: the net full before and after the edit, or
+//    an unchanged prefix past the last edited sample. With
+//    PlaneConfig::stop_at_full it also stops where
 //    the edited net fills up, dropping the samples behind (they own no
 //    cell); the renderer continues the ray from there if cells reopen.
 //  * paper policy: its counts depend only on counts (floor of a share of
@@ -333,13 +334,8 @@ class RunPlane final : public VirtualPlane::Impl {
         __builtin_prefetch(ahead);
         __builtin_prefetch(reinterpret_cast<const char*>(ahead) + 64);
       }
-      const std::size_t pixels = st.pixels, reopened = st.reopened;
-      st.dropped_from = UINT32_MAX;
-      scale(pixels_[row + static_cast<std::size_t>(x)], sel, folded, factor, st);
-      if (st.pixels > pixels || st.dropped_from != UINT32_MAX)
-        changed.push_back({x, y, st.pixels > pixels, st.reopened > reopened, st.dropped_from});
+      edit_noting(x, y, st, changed, [&] { scale(pixels_[row + static_cast<std::size_t>(x)], sel, folded, factor, st); });
     }
-    st.dropped_from = UINT32_MAX;
   }
 
   EditStats refine(int x, int y, std::span<const Replacement> reps) override {
@@ -425,14 +421,6 @@ class RunPlane final : public VirtualPlane::Impl {
     }
     masks_[index(x, y)] = bp->classes;
     return st;
-  }
-
-  void prefetch(int x, int y) const override {
-    if (x < 0 || y < 0 || x >= config.width || y >= config.height) return;
-    if (const Block* b = pixels_[index(x, y)]) {
-      __builtin_prefetch(b);
-      __builtin_prefetch(reinterpret_cast<const char*>(b) + 64);
-    }
   }
 
   EditStats drop_behind_full(int x, int y) override {

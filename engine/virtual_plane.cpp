@@ -1137,7 +1137,6 @@ int VirtualPlane::filled(int x, int y) const { return impl_->filled(x, y); }
 double VirtualPlane::transmittance(int x, int y) const { return impl_->transmittance(x, y); }
 EditStats VirtualPlane::insert(int x, int y, std::span<const Sample> s) { return impl_->insert(x, y, s); }
 EditStats VirtualPlane::drop_behind_full(int x, int y) { return impl_->drop_behind_full(x, y); }
-void VirtualPlane::prefetch(int x, int y) const { impl_->prefetch(x, y); }
 VirtualPlane VirtualPlane::clone() const {
   VirtualPlane v(impl_->clone());
   return v;

@@ -181,9 +181,6 @@ class VirtualPlane {
   // finer sample is taken where none can own a cell; EditStats::dropped_from
   // names the first. Does nothing otherwise.
   EditStats drop_behind_full(int x, int y);
-  // A hint: pixel (x, y) is edited next but one (its block is fetched
-  // into the cache). Anything outside the plane is ignored.
-  void prefetch(int x, int y) const;
   // The same with samples given by their index in samples(x, y), front to
   // back (no search by depth key).
   EditStats set_opacities_at(int x, int y, std::span<const std::pair<std::size_t, double>> edits);

@@ -146,6 +146,7 @@ int cmd_table1(Args& args) {
         << "\n";
 
   // The table beside the paper's, and the targets, said plainly.
+  const engine::CarryTable carry(pc.rate * pc.rate);
   std::ostringstream md;
   md << "# Table I: the virtual plane against the sample buffer\n\n"
      << "The paper's protocol (NOTES section 5) on the " << run.volume_name << " (" << datasets::to_string(run.dims)
@@ -154,9 +155,8 @@ int cmd_table1(Args& args) {
      << (keep == engine::Keep::all ? "a node for every sample along the ray, as the paper's" : "the visible samples only")
      << ". Rays: exact and the sample buffers stop once T < " << p.scene.termination << "; vp "
      << (rays == engine::VpRays::full
-             ? "a reserve behind where its net is full (T <= " +
-                   fmt(engine::CarryTable(pc.rate * pc.rate).full_at(), 3) + "): once T < " +
-                   fmt(engine::CarryTable(pc.rate * pc.rate).full_below() * engine::full_reserve, 3) +
+             ? "a reserve behind where its net is full (T <= " + fmt(carry.full_at(), 3) + "): once T < " +
+                   fmt(carry.full_below() * engine::full_reserve, 3) +
                    ", continuing a ray when an edit reopens cells past it"
              : rays == engine::VpRays::threshold ? "at the same threshold, dropping what an edit leaves behind a full net"
                                                  : "at the same threshold, keeping everything")
