@@ -11,7 +11,10 @@
 #include <fstream>
 #include <optional>
 #include <sstream>
+#include <limits>
 #include <system_error>
+
+#include <glm/common.hpp>
 
 #include <nlohmann/json.hpp>
 
@@ -363,6 +366,52 @@ bool TransferFunction::transparent_everywhere(float lo, float hi) const {
     if (class_visible(i, lo, hi)) return false;
   }
   return true;
+}
+
+TransferFunction::Range TransferFunction::range(float lo, float hi) const {
+  Range r;
+  if (!std::isfinite(lo) || !std::isfinite(hi)) {
+    lo = -std::numeric_limits<float>::infinity();
+    hi = std::numeric_limits<float>::infinity();
+  }
+  if (!(lo <= hi)) return r;
+  bool any = false, first = true;
+  float covered = lo;  // values in [lo, covered) lie inside a class met so far
+  bool gap = false;
+  auto fold = [&](float o, const glm::vec3& c) {
+    if (first) {
+      r.opacity_lo = r.opacity_hi = o;
+      first = false;
+    } else {
+      r.constant = r.constant && o == r.opacity_lo && o == r.opacity_hi;
+      r.opacity_lo = std::min(r.opacity_lo, o);
+      r.opacity_hi = std::max(r.opacity_hi, o);
+    }
+    if (o > 0.0f) {
+      if (!any) {
+        r.colour_lo = r.colour_hi = c;
+      } else {
+        r.constant = r.constant && c == r.colour_lo && c == r.colour_hi;
+        r.colour_lo = glm::min(r.colour_lo, c);
+        r.colour_hi = glm::max(r.colour_hi, c);
+      }
+      any = true;
+    }
+  };
+  for (const MaterialClass& c : classes_) {
+    if (c.hi <= lo) continue;
+    if (c.lo > hi) break;  // sorted by range
+    if (c.lo > covered) gap = true;
+    const float a = std::max(lo, c.lo), b = std::min(hi, c.hi);
+    fold(ramp_at(c, a), c.colour);
+    fold(ramp_at(c, b), c.colour);
+    for (const glm::vec2& p : c.opacity)
+      if (p.x > a && p.x < b) fold(p.y, c.colour);
+    covered = std::max(covered, c.hi);
+  }
+  // Values outside every class (below, between or above them) are transparent.
+  if (first || gap || covered <= hi) fold(0.0f, glm::vec3(0.0f));
+  return r;
 }
 
 bool TransferFunction::class_visible(int i, float lo, float hi) const {

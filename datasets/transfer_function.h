@@ -86,6 +86,18 @@ class TransferFunction {
   // arbitrarily close to it from inside the class); the same conservative
   // test for one class. Empty or NaN-bounded intervals hold no class.
   bool class_visible(int c, float lo, float hi) const;
+  // What the values in [lo, hi] can map to: the least and greatest opacity
+  // (0 where a value lies outside every class), the least and greatest
+  // colour per channel over the classes with a positive opacity there
+  // (black when none), and whether every value maps to one and the same
+  // opacity and colour. Bounds that are NaN or infinite stand for every
+  // value. What the adaptive progressive schedule bounds a segment by.
+  struct Range {
+    float opacity_lo = 0.0f, opacity_hi = 0.0f;
+    glm::vec3 colour_lo{0.0f}, colour_hi{0.0f};
+    bool constant = true;
+  };
+  Range range(float lo, float hi) const;
 
  private:
   double unit_distance_ = 1.0;

@@ -38,6 +38,11 @@ class ExactRenderer final : public Renderer {
     const int w = scene_.width();
     for_pixel_list(changed, w, counters, [&](int x, int y, Counters& c) { render_pixel(x, y, c); });
   }
+  void refine_fronts(std::span<const FrontRefinement> list, Counters& counters) override {
+    const std::vector<std::uint32_t> changed = advance_fronts(list);
+    if (image_.empty()) return;
+    for_pixel_list(changed, scene_.width(), counters, [&](int x, int y, Counters& c) { render_pixel(x, y, c); });
+  }
   std::vector<glm::vec4> image() const override { return image_; }
   Bytes bytes() const override { return {{{"image", image_.capacity() * sizeof(glm::vec4)}}, {}}; }
   std::unique_ptr<Renderer> clone() const override { return std::make_unique<ExactRenderer>(*this); }

@@ -6,6 +6,8 @@
 #include <numeric>
 #include <stdexcept>
 
+#include <glm/common.hpp>
+
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
 
@@ -17,7 +19,215 @@ using Clock = std::chrono::steady_clock;
 
 double seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
 
+bool same(const octree::NodeRef& a, const octree::NodeRef& b) { return a.x == b.x && a.y == b.y && a.z == b.z; }
+
+// Shaded colours of a colour range: Blinn-Phong with n.l in [0, 1]
+// (Scene::sample), clamped to [0, 1].
+void shade(const ShadingOptions& sh, glm::dvec3& lo, glm::dvec3& hi) {
+  if (!sh.enabled) return;
+  if (sh.ambient < 0.0f || sh.diffuse < 0.0f || sh.specular < 0.0f) {
+    lo = glm::dvec3(0.0);
+    hi = glm::dvec3(1.0);
+    return;
+  }
+  lo = glm::clamp(lo * double(sh.ambient), 0.0, 1.0);
+  hi = glm::clamp(hi * double(sh.ambient + sh.diffuse) + double(sh.specular), 0.0, 1.0);
+}
+
+using Leaf = FrontBounder::Leaf;
+
+// Every leaf of a level's octree, classified.
+std::vector<Leaf> classify_leaves(const Scene& scene, int level) {
+  std::vector<Leaf> out;
+  const octree::Octree* t = scene.tree(level);
+  if (!t) return out;
+  const datasets::Dims d = t->nodes(0);
+  out.resize(static_cast<std::size_t>(d.x * d.y * d.z));
+  const double ratio = scene.opacity_ratio(level);
+  const datasets::TransferFunction& tf = scene.tf();
+  const ShadingOptions& sh = scene.options().shading;
+  tbb::parallel_for(std::int64_t(0), d.z, [&](std::int64_t z) {
+    for (std::int64_t y = 0; y < d.y; ++y)
+      for (std::int64_t x = 0; x < d.x; ++x) {
+        const octree::NodeRef n{0, x, y, z};
+        Leaf& l = out[static_cast<std::size_t>((z * d.y + y) * d.x + x)];
+        l.lo = t->sampled_min(n);
+        l.hi = t->sampled_max(n);
+        l.unknown = t->non_finite(n);
+        datasets::TransferFunction::Range r;
+        if (l.unknown)
+          r = tf.range(std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::quiet_NaN());
+        else if (l.lo <= l.hi)
+          r = tf.range(l.lo, l.hi);  // else no finite voxel: transparent
+        l.constant = r.constant;
+        l.a_lo = correct_opacity(r.opacity_lo, ratio);
+        l.a_hi = correct_opacity(r.opacity_hi, ratio);
+        l.c_lo = glm::dvec3(r.colour_lo);
+        l.c_hi = glm::dvec3(r.colour_hi);
+        shade(sh, l.c_lo, l.c_hi);
+      }
+  });
+  return out;
+}
+
+// The union of leaves a run of samples reads.
+struct Reach {
+  float lo = std::numeric_limits<float>::infinity(), hi = -std::numeric_limits<float>::infinity();
+  bool unknown = false, constant = true, any = false;
+  double a_lo = 1.0, a_hi = 0.0;
+  glm::dvec3 c_lo{1.0}, c_hi{0.0};
+  void add(const Leaf& l) {
+    constant = constant && l.constant && (!any || (a_lo == l.a_lo && a_hi == l.a_hi && c_lo == l.c_lo && c_hi == l.c_hi));
+    any = true;
+    lo = std::min(lo, l.lo);
+    hi = std::max(hi, l.hi);
+    unknown = unknown || l.unknown;
+    a_lo = std::min(a_lo, l.a_lo);
+    a_hi = std::max(a_hi, l.a_hi);
+    // A colour counts where the opacity can be positive.
+    if (l.a_hi > 0.0) {
+      c_lo = glm::min(c_lo, l.c_lo);
+      c_hi = glm::max(c_hi, l.c_hi);
+    }
+  }
+};
+
+// The leaves the samples at keys [i0, i1] of a ray read: a leaf is a box
+// and each axis's leaf index is monotone along a ray, so when both ends lie
+// in one leaf every key between does: bisect only where they differ.
+void reach(const octree::Octree& t, const std::vector<Leaf>& leaves, const Ray& ray, double step, std::uint32_t i0,
+           std::uint32_t i1, const octree::NodeRef& n0, const octree::NodeRef& n1, Reach& r) {
+  const datasets::Dims d = t.nodes(0);
+  auto at = [&](const octree::NodeRef& n) -> const Leaf& {
+    return leaves[static_cast<std::size_t>((n.z * d.y + n.y) * d.x + n.x)];
+  };
+  if (same(n0, n1)) {
+    r.add(at(n0));
+    return;
+  }
+  if (i1 - i0 <= 1) {
+    r.add(at(n0));
+    r.add(at(n1));
+    return;
+  }
+  const std::uint32_t m = i0 + (i1 - i0) / 2;
+  const octree::NodeRef nm = t.leaf_at(ray.origin + ray.dir * ((double(m) + 0.5) * step));
+  reach(t, leaves, ray, step, i0, m, n0, nm, r);
+  reach(t, leaves, ray, step, m, i1, nm, n1, r);
+}
+
 }  // namespace
+
+std::string_view schedule_name(Schedule s) { return s == Schedule::segments ? "segments" : "pixels"; }
+
+FrontBounder::FrontBounder(const Scene& scene, int level)
+    : scene_(scene), level_(level), fine_(classify_leaves(scene, 0)), coarse_(level == 0 ? std::vector<Leaf>{} : classify_leaves(scene, level)) {}
+
+FrontBound front_bound(const Renderer& renderer, int x, int y, double tau, bool skip_homogeneous) {
+  const FrontBounder b(renderer.scene(), renderer.scene().pixel_level(renderer.state(), x, y));
+  return b.bound(renderer, x, y, tau, skip_homogeneous);
+}
+
+FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, double tau, bool skip_homogeneous) const {
+  FrontBound fb;
+  const Scene& scene = scene_;
+  const SceneState& st = renderer.state();
+  const Ray ray = scene.camera().ray(x, y);
+  const std::uint32_t front = scene.fine_until(st, x, y);
+  fb.until = front;
+  if (!ray.hits()) return fb;  // both images are empty there
+  // Both images stop their rays early; the renderer rounds.
+  const double slack = 2.0 * scene.options().termination + renderer.rounding_bound(x, y);
+  const int level = scene.pixel_level(st, x, y);
+  const octree::Octree* fine = scene.tree(0);
+  const octree::Octree* coarse = scene.tree(level);
+  if (level == 0 || level != level_ || !fine || !coarse) {
+    // Level 0 is the reference's own sampling; at another level than the
+    // bounder's, or without octrees, nothing is bounded.
+    fb.refinable = level == 0 ? 0.0 : 1.0;
+    fb.bound = slack + fb.refinable;
+    return fb;
+  }
+  const auto f = static_cast<std::uint32_t>(scene.factor(level));
+  const double step = scene.step_world();
+  const bool edited = !st.edits.empty();
+  const datasets::Dims dc_ = coarse->nodes(0);
+  // The most transmittance the fine ray can have in front of segment k.
+  double t = renderer.transmittance_before(x, y, front);
+  const double t_front = t;
+  double sum = 0.0;
+  const double first = std::max(0.0, std::floor(ray.t0 / step));
+  std::uint32_t k = std::max(front, static_cast<std::uint32_t>(first) / f * f);
+  bool behind = false;  // the walk stopped before the ray's end
+  for (;; k += f) {
+    if (double(k) * step >= ray.t1) break;
+    if (t < 1e-4) {
+      behind = true;
+      break;
+    }
+    // The keys of the segment inside the ray's box, and what they read.
+    std::uint32_t i0 = k, i1 = k + f - 1;
+    while (i0 <= i1 && (double(i0) + 0.5) * step < ray.t0) ++i0;
+    while (i1 > i0 && (double(i1) + 0.5) * step >= ray.t1) --i1;
+    const std::uint32_t n_in =
+        i0 <= i1 && (double(i0) + 0.5) * step >= ray.t0 && (double(i1) + 0.5) * step < ray.t1 ? i1 - i0 + 1 : 0;
+    Reach rf, rc;
+    if (n_in > 0)
+      reach(*fine, fine_, ray, step, i0, i1, fine->leaf_at(ray.origin + ray.dir * ((double(i0) + 0.5) * step)),
+            fine->leaf_at(ray.origin + ray.dir * ((double(i1) + 0.5) * step)), rf);
+    const double tc = (double(k) + 0.5 * f) * step;
+    const bool coarse_in = tc >= ray.t0 && tc < ray.t1;
+    if (coarse_in) {
+      const octree::NodeRef n = coarse->leaf_at(ray.origin + ray.dir * tc);
+      rc.add(coarse_[static_cast<std::size_t>((n.z * dc_.y + n.y) * dc_.x + n.x)]);
+    }
+    // Opacities: each fine sample's, then the segment's composite of n_in.
+    double af_lo = rf.any ? rf.a_lo : 0.0, af_hi = rf.any ? rf.a_hi : 0.0;
+    double ac_lo = rc.any ? rc.a_lo : 0.0, ac_hi = rc.any ? rc.a_hi : 0.0;
+    if (edited) af_lo = ac_lo = 0.0, af_hi = ac_hi = 1.0;  // an edit may scale any of them
+    af_lo = -std::expm1(double(n_in) * std::log1p(-std::min(af_lo, 1.0 - 1e-16)));
+    af_hi = af_hi >= 1.0 ? 1.0 : -std::expm1(double(n_in) * std::log1p(-af_hi));
+    const glm::dvec3 cf_lo = rf.any ? rf.c_lo : glm::dvec3(0.0), cf_hi = rf.any ? rf.c_hi : glm::dvec3(0.0);
+    const glm::dvec3 cc_lo = rc.any ? rc.c_lo : glm::dvec3(0.0), cc_hi = rc.any ? rc.c_hi : glm::dvec3(0.0);
+    double dcol = 0.0;
+    for (int ch = 0; ch < 3; ++ch)
+      dcol = std::max({dcol, std::max(cf_hi[ch], 0.0) * af_hi - std::max(cc_lo[ch], 0.0) * ac_lo,
+                       std::max(cc_hi[ch], 0.0) * ac_hi - std::max(cf_lo[ch], 0.0) * af_lo});
+    const double da = std::max({0.0, af_hi - ac_lo, ac_hi - af_lo});
+    double e = t * (dcol + da);
+    double e_sel = e;
+    const bool homogeneous = skip_homogeneous && !edited && n_in == f && coarse_in && !rf.unknown && !rc.unknown &&
+                             rf.lo == rf.hi && rc.lo == rc.hi && rf.lo == rc.lo && rf.constant;
+    if (homogeneous) {
+      // One value everywhere: the same class, colour and (no gradient)
+      // shading; the fine samples composite to the coarse one up to the
+      // float rounding of f opacities.
+      ++fb.homogeneous;
+      e = t * 4.0 * f * 0x1p-24;
+      e_sel = 0.0;
+    }
+    sum += e;
+    fb.largest = std::max(fb.largest, e_sel);
+    t *= 1.0 - af_lo;
+    // The other bound is the smaller from here on, and a segment needs
+    // refining: nothing further changes the result.
+    if (sum >= t_front && fb.largest > 0.0) break;
+  }
+  // Whatever lies behind the walk changes the pixel by at most t per channel.
+  if (behind) sum += 2.0 * t, fb.largest = std::max(fb.largest, 2.0 * t);
+  fb.refinable = std::min({sum, t_front, 1.0});
+  fb.bound = fb.refinable + slack;
+  const auto end = static_cast<std::uint32_t>(std::min(std::ceil(ray.t1 / step / f) * f, double(UINT32_MAX - f)));
+  if (fb.largest > 0.0 && front < end) {
+    if (tau <= 0.0) {
+      fb.until = end;
+    } else if (fb.refinable >= tau) {
+      const std::uint32_t to = renderer.key_below(x, y, front, 0.5 * tau);
+      fb.until = std::min(end, std::max(front + f, to == UINT32_MAX ? end : (to + f - 1) / f * f));
+    }
+  }
+  return fb;
+}
 
 double pixel_estimate(const Renderer& renderer, int x, int y, std::vector<Renderer::Contribution>& cs) {
   const Scene& scene = renderer.scene();
@@ -58,10 +268,12 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
   const int top = renderer.state().base;
   int level = top;  // the coarsest level of a covered pixel
   std::size_t refined = 0;
+  double bound_now = std::numeric_limits<double>::quiet_NaN();
 
   // One point of the log; true when a stop condition holds.
   auto point = [&](bool pass_end) {
     AnytimePoint p;
+    p.bound = bound_now;
     p.elapsed_s = seconds(work);
     p.samples = res.counters.samples;
     if (hooks.error) p.rmse = hooks.error(renderer);
@@ -105,6 +317,106 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
       if (point(true)) return res;
     }
     res.stopped_by = "level 0";
+    return res;
+  }
+
+  if (options.schedule == Schedule::segments) {
+    // Ray fronts to level 0, segment by segment, the segments with the
+    // largest error bound first (front_bound): rounds with a threshold tau
+    // that halves, each taking every pixel whose largest e is at least tau
+    // through its last segment with e >= tau, in batches by that e; the
+    // region of interest first, whole. Pixels whose bound changed are
+    // bounded again after each batch.
+    t0 = Clock::now();
+    const auto n = static_cast<std::size_t>(w) * h;
+    const auto f_max = static_cast<std::uint32_t>(scene.factor(scene.levels() - 1));
+    std::vector<FrontBound> fb(n);
+    const FrontBounder bounder(scene, top);
+    std::vector<std::uint32_t> covered;
+    for (int y = 0; y < h; ++y)
+      for (int x = 0; x < w; ++x)
+        if (scene.covers(x, y)) covered.push_back(static_cast<std::uint32_t>(y * w + x));
+    double sum_sq = 0.0;
+    auto bound = [&](std::span<const std::uint32_t> pixels, double tau) {
+      for (std::uint32_t p : pixels) sum_sq -= fb[p].bound * fb[p].bound;
+      tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pixels.size(), 64), [&](const tbb::blocked_range<std::size_t>& r) {
+        for (std::size_t i = r.begin(); i < r.end(); ++i) {
+          const std::uint32_t p = pixels[i];
+          fb[p] = bounder.bound(renderer, static_cast<int>(p % static_cast<std::uint32_t>(w)),
+                                static_cast<int>(p / static_cast<std::uint32_t>(w)), tau, options.skip_homogeneous);
+        }
+      });
+      for (std::uint32_t p : pixels) sum_sq += fb[p].bound * fb[p].bound;
+      bound_now = std::sqrt(std::max(0.0, sum_sq) / double(n));
+    };
+    bound(covered, std::numeric_limits<double>::infinity());
+    std::uint64_t homogeneous = 0;
+    for (std::uint32_t p : covered) homogeneous += fb[p].homogeneous;
+    res.homogeneous = homogeneous;
+    const Clock::duration b0 = Clock::now() - t0;
+    work += b0;
+    res.estimate_s += seconds(b0);
+    const std::size_t batch_size = std::max<std::size_t>(
+        1, (covered.size() + static_cast<std::size_t>(options.batches) - 1) / static_cast<std::size_t>(options.batches));
+    std::vector<std::uint32_t> selected, batch;
+    std::vector<Renderer::FrontRefinement> list;
+    // Takes `pixels` through their segments with e >= tau; true on a stop.
+    auto take = [&](std::vector<std::uint32_t>& pixels, double tau) {
+      std::sort(pixels.begin(), pixels.end(), [&](std::uint32_t a, std::uint32_t b) {
+        return fb[a].refinable != fb[b].refinable ? fb[a].refinable > fb[b].refinable : a < b;
+      });
+      for (std::size_t at = 0; at < pixels.size(); at += batch_size) {
+        t0 = Clock::now();
+        batch.assign(pixels.begin() + static_cast<std::ptrdiff_t>(at),
+                     pixels.begin() + static_cast<std::ptrdiff_t>(std::min(pixels.size(), at + batch_size)));
+        std::sort(batch.begin(), batch.end());  // memory order for the refinement
+        bound(batch, tau);  // the fronts for this tau
+        const Clock::duration sel = Clock::now() - t0;
+        t0 = Clock::now();
+        list.clear();
+        for (std::uint32_t p : batch) {
+          const int x = static_cast<int>(p % static_cast<std::uint32_t>(w)), y = static_cast<int>(p / static_cast<std::uint32_t>(w));
+          const std::uint32_t until = (fb[p].until + f_max - 1) / f_max * f_max;
+          const std::uint32_t was = scene.fine_until(renderer.state(), x, y);
+          if (until <= was) continue;
+          list.push_back({p, until});
+          res.segments_refined += (until - was) / static_cast<std::uint32_t>(scene.factor(scene.pixel_level(renderer.state(), x, y)));
+        }
+        renderer.refine_fronts(list, res.counters);
+        const Clock::duration ref = Clock::now() - t0;
+        t0 = Clock::now();
+        bound(batch, tau);
+        const Clock::duration sel2 = Clock::now() - t0;
+        work += sel + ref + sel2;
+        res.estimate_s += seconds(sel + sel2);
+        refined += list.size();
+        if (point(false)) return true;
+      }
+      return false;
+    };
+    if (options.roi) {
+      selected.clear();
+      for (std::uint32_t p : covered)
+        if (options.roi->contains(static_cast<int>(p % static_cast<std::uint32_t>(w)),
+                                  static_cast<int>(p / static_cast<std::uint32_t>(w)), w) &&
+            fb[p].largest > 0.0)
+          selected.push_back(p);
+      if (take(selected, 0.0)) return res;
+    }
+    double tau = 0.0;
+    for (std::uint32_t p : covered) tau = std::max(tau, fb[p].refinable);
+    constexpr double tau_min = 1e-6;  // then every segment with e > 0
+    while (tau > 0.0) {
+      tau = tau < tau_min ? 0.0 : tau / 2.0;
+      selected.clear();
+      for (std::uint32_t p : covered)
+        if (fb[p].largest > 0.0 && fb[p].refinable >= tau) selected.push_back(p);
+      if (take(selected, tau)) return res;
+      if (tau == 0.0) break;
+    }
+    reached(0);
+    res.stopped_by = "level 0";
+    point(true);
     return res;
   }
 

@@ -35,11 +35,22 @@
 
 namespace vplane::engine {
 
+// How vp and sb refine after the first image (exact always renders whole
+// levels): `pixels`, the default, takes whole pixels one level finer by the
+// error estimate; `segments` takes each ray's front to level 0 segment by
+// segment where the error bound (front_bound) says the image needs it.
+enum class Schedule : std::uint8_t { pixels, segments };
+std::string_view schedule_name(Schedule);
+
 struct ProgressiveOptions {
   double budget_s = std::numeric_limits<double>::infinity();  // work time, s
   double target_rmse = 0.0;  // stop at or below this measured error (0 = off)
   std::optional<Region> roi;  // refined first in every pass
   int batches = 16;           // vp, sb: a batch is 1/batches of the covered pixels
+  Schedule schedule = Schedule::pixels;
+  // segments: leave a segment coarse where the octree proves it
+  // homogeneous under the transfer function (see FrontBound).
+  bool skip_homogeneous = true;
 };
 
 struct AnytimePoint {
@@ -49,6 +60,9 @@ struct AnytimePoint {
   int level = 0;              // the coarsest level any covered pixel is at
   std::size_t refined = 0;    // pixel refinements (one level each) so far
   bool pass_end = false;      // the point at which `level` was reached
+  // segments: the bound on the rmse against the exact level-0 image
+  // (FrontBound over every pixel); NaN for the other schedules.
+  double bound = std::numeric_limits<double>::quiet_NaN();
 };
 
 struct ProgressiveHooks {
@@ -65,7 +79,10 @@ struct ProgressiveResult {
   int level = 0;           // finest level every covered pixel reached
   std::string stopped_by;  // "level 0", "budget", "target", "interrupted"
   Counters counters;
-  double estimate_s = 0.0;  // of elapsed, the time spent ordering pixels
+  double estimate_s = 0.0;  // of elapsed, the time spent ordering pixels (bounding segments)
+  // segments: coarse segments proved homogeneous (left coarse), and
+  // segments refined.
+  std::uint64_t homogeneous = 0, segments_refined = 0;
 };
 
 // Runs the schedule on a renderer made for the scene with state.base = the
@@ -77,5 +94,72 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
 // The error estimate of pixel (x, y) at its current level (see above);
 // `scratch` is reused between calls.
 double pixel_estimate(const Renderer& renderer, int x, int y, std::vector<Renderer::Contribution>& scratch);
+
+// The adaptive schedule's bound for pixel (x, y): how far the renderer's
+// image of the pixel can lie from the exact level-0 image, per channel.
+//
+// Behind the ray's fine front (Renderer::refine_fronts) the ray samples
+// coarse segments of f = 2^L keys. For each, the octree gives the value
+// range its f fine samples can read (the sampled range of the level-0
+// leaves they fall in) and the range its coarse sample can read (the
+// level-L leaf); the transfer function maps both to opacity and colour
+// ranges (TransferFunction::range), shading to
+// [colour x ambient, colour x (ambient + diffuse) + specular]. Replacing
+// the segment, with everything in front of it fine, changes the pixel by at
+// most e = T x (dc + da): T the most transmittance the fine ray can have in
+// front of it (the structure's own over the fine front, then the least
+// opacity each coarse segment's fine samples can composite to), dc and da
+// the farthest the fine segment's premultiplied colour and opacity can lie
+// from the coarse sample's. The bound is the sum of e over the segments
+// (replacing them front to back telescopes to the fine image), what lies
+// behind the walk (T x 2), both images' early termination and the
+// renderer's rounding_bound. A segment is homogeneous when both ranges map
+// to one opacity and colour, every value is the same (no gradient: no
+// shading varies) and all f fine samples lie in the volume: its fine
+// samples composite to its coarse sample up to rounding, e = 0.
+//
+// The walk stops where the most transmittance left is below 1e-4 (what
+// lies behind then adds 2e-4 to the bound). FrontBounder classifies every
+// leaf of the levels it reads once (ranges, opacities, shaded colours);
+// a bound then costs a few leaf look-ups per segment.
+//
+// A second bound needs no octree: in front of the fine front both images
+// hold the same samples, behind it each composites to at most the
+// transmittance T_front left there, so they differ by at most T_front
+// (the structure's own, exact). The pixel's bound is the smaller of the
+// two, plus the slack; its refinable part, the smaller without the slack,
+// is what the schedule ranks by. For a threshold tau the front goes to
+// where the structure's transmittance falls below tau / 2
+// (Renderer::key_below), a segment at least; with tau = 0, to the ray's
+// end if any segment is not proved homogeneous.
+struct FrontBound {
+  double bound = 0.0;         // on the pixel's error, every channel
+  double refinable = 0.0;     // the part refinement can remove
+  double largest = 0.0;       // the largest e of a segment
+  std::uint32_t until = 0;    // the front for the given tau
+  std::uint32_t homogeneous = 0;  // segments proved homogeneous
+};
+class FrontBounder {
+ public:
+  // For a scene under its present transfer function and shading, for
+  // pixels at `level` (the state's base).
+  FrontBounder(const Scene& scene, int level);
+  // The bound of pixel (x, y) of `renderer` (a renderer of the same scene
+  // whose pixel is at the bounder's level): tau picks `until`.
+  FrontBound bound(const Renderer& renderer, int x, int y, double tau, bool skip_homogeneous = true) const;
+  struct Leaf {
+    float lo, hi;             // sampled value range
+    bool unknown, constant;   // a non-finite voxel; one opacity and colour
+    double a_lo, a_hi;        // a sample's opacity at the level's spacing
+    glm::dvec3 c_lo, c_hi;    // its shaded colour
+  };
+
+ private:
+  const Scene& scene_;
+  int level_;
+  std::vector<Leaf> fine_, coarse_;  // level 0 and level_, by leaf index
+};
+// One bound, with a bounder made for it.
+FrontBound front_bound(const Renderer& renderer, int x, int y, double tau, bool skip_homogeneous = true);
 
 }  // namespace vplane::engine

@@ -108,6 +108,32 @@ std::vector<std::uint32_t> Renderer::lower_pixel_levels(std::span<const std::uin
   return changed;
 }
 
+void Renderer::refine_fronts(std::span<const FrontRefinement>, Counters&) {
+  throw std::logic_error(std::string("refine: ") + std::string(method_name(method())) + " does not refine ray fronts");
+}
+
+std::vector<std::uint32_t> Renderer::advance_fronts(std::span<const FrontRefinement> list) {
+  const std::size_t n = static_cast<std::size_t>(scene_.width()) * scene_.height();
+  const auto f_max = static_cast<std::uint32_t>(scene_.factor(scene_.levels() - 1));
+  for (const FrontRefinement& q : list) {
+    if (q.pixel >= n) throw std::invalid_argument("refine: pixel index " + std::to_string(q.pixel) + " outside the image");
+    if (q.until % f_max != 0)
+      throw std::invalid_argument("refine: a ray front must be a multiple of " + std::to_string(f_max) + ", not " +
+                                  std::to_string(q.until));
+  }
+  if (state_.fine_until.empty()) state_.fine_until.assign(n, 0);
+  std::vector<std::uint32_t> changed;
+  changed.reserve(list.size());
+  for (const FrontRefinement& q : list)
+    if (q.until > state_.fine_until[q.pixel]) {
+      state_.fine_until[q.pixel] = q.until;
+      changed.push_back(q.pixel);
+    }
+  std::sort(changed.begin(), changed.end());
+  changed.erase(std::unique(changed.begin(), changed.end()), changed.end());
+  return changed;
+}
+
 Refinement Renderer::whole(int level) const {
   Refinement r;
   r.region = {0, 0, scene_.width(), scene_.height(), nullptr};
@@ -144,7 +170,8 @@ void refined_segments(const Scene& scene, const SceneState& before, const Refine
                    [&](const Refinement& e) { return e.region.contains(x, y, scene.width()); })) {
     const auto f = static_cast<std::uint32_t>(scene.factor(scene.pixel_level(before, x, y)));
     if (f <= static_cast<std::uint32_t>(fr) || r.key_lo >= hi) return;
-    const std::uint32_t lo = (r.key_lo + f - 1) / f * f;
+    // Keys below the fine front are at level 0 already (a multiple of f).
+    const std::uint32_t lo = std::max((r.key_lo + f - 1) / f * f, scene.fine_until(before, x, y));
     const std::uint64_t end_key = (std::uint64_t(hi) + f - 1) / f * f;
     if (lo < hi) out.push_back({lo, static_cast<std::uint32_t>(end_key)});
     return;

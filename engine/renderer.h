@@ -71,6 +71,18 @@ class Renderer {
   // left alone. The same image as one full-depth Refinement per pixel.
   // Throws std::invalid_argument for a bad level or pixel index.
   virtual void refine_pixels(std::span<const std::uint32_t> pixels, int level, Counters& counters) = 0;
+  // Adaptive progressive refinement, front to back: each listed pixel
+  // samples level 0 in front of depth key `until` from now on (the state's
+  // fine_until; `until` a multiple of the coarsest level's factor, beyond
+  // the pixel's present front). vp replaces the coarse samples there
+  // through newstp, sb inserts nodes, exact re-renders the pixel. Throws
+  // std::invalid_argument for a bad pixel or key, std::logic_error where
+  // the renderer does not offer it (splatting).
+  struct FrontRefinement {
+    std::uint32_t pixel;  // y * width + x
+    std::uint32_t until;
+  };
+  virtual void refine_fronts(std::span<const FrontRefinement> list, Counters& counters);
   // What each sample of pixel (x, y) contributes to it, front to back, as
   // the structure knows it: vp the fraction of the K x K cells the sample
   // owns, sb its opacity times the transmittance in front of it. False
@@ -84,6 +96,26 @@ class Renderer {
     (void)x, (void)y;
     out.clear();
     return false;
+  }
+  // The transmittance of pixel (x, y) in front of depth key `key`, as the
+  // structure composites it (1 when it keeps no samples), and a bound on
+  // how far its image can lie from the exact composite of its own samples
+  // (vp: the carry rounding and 8-bit colours; 0 for the others). What the
+  // adaptive progressive schedule's error bound reads.
+  virtual double transmittance_before(int x, int y, std::uint32_t key) const {
+    (void)x, (void)y, (void)key;
+    return 1.0;
+  }
+  // The key just behind the first sample at or past key `from` after which
+  // the structure's transmittance of pixel (x, y) is below t; UINT32_MAX
+  // when it never falls that low (or the renderer keeps no samples).
+  virtual std::uint32_t key_below(int x, int y, std::uint32_t from, double t) const {
+    (void)x, (void)y, (void)from, (void)t;
+    return UINT32_MAX;
+  }
+  virtual double rounding_bound(int x, int y) const {
+    (void)x, (void)y;
+    return 0.0;
   }
   // Premultiplied RGBA, row 0 at the top.
   virtual std::vector<glm::vec4> image() const = 0;
@@ -122,6 +154,11 @@ class Renderer {
   void refine_region(const Refinement& r, Counters& counters, F&& f);
   template <class F>
   void refine_listed(std::span<const std::uint32_t> pixels, int level, Counters& counters, F&& f);
+  // Checks `list` and moves the fronts in the state; returns the pixels
+  // whose front moved (each once) and the state before.
+  std::vector<std::uint32_t> advance_fronts(std::span<const FrontRefinement> list);
+  template <class F>
+  void refine_listed_fronts(std::span<const FrontRefinement> list, Counters& counters, F&& f);
 
   const Scene& scene_;
   SceneState state_;

@@ -82,6 +82,20 @@ void Renderer::refine_listed(std::span<const std::uint32_t> pixels, int level, C
   for_pixel_list(changed, scene_.width(), counters, [&](int x, int y, Counters& c) { f(x, y, before, r, c); });
 }
 
+template <class F>
+void Renderer::refine_listed_fronts(std::span<const FrontRefinement> list, Counters& counters, F&& f) {
+  const SceneState before = state_;
+  const std::vector<std::uint32_t> changed = advance_fronts(list);
+  const int w = scene_.width();
+  for_pixel_list(changed, w, counters, [&](int x, int y, Counters& c) {
+    const std::size_t p = static_cast<std::size_t>(y) * w + x;
+    Refinement r = whole(0);
+    r.key_lo = before.fine_until.empty() ? 0 : before.fine_until[p];
+    r.key_hi = state_.fine_until[p];
+    f(x, y, before, r, c);
+  });
+}
+
 template <class Walk>
 void continue_reopened(VirtualPlane& plane, RayEnd& end, int x, int y, double stop_t, Counters& c, Walk&& walk) {
   if (!end.terminated) return;

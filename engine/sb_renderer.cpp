@@ -144,6 +144,11 @@ class SbRenderer final : public Renderer {
     refine_listed(pixels, level, counters, [&](auto&&... a) { refine_pixel(a...); });
   }
 
+  void refine_fronts(std::span<const FrontRefinement> list, Counters& counters) override {
+    if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
+    refine_listed_fronts(list, counters, [&](auto&&... a) { refine_pixel(a...); });
+  }
+
   bool contributions(int x, int y, std::vector<Contribution>& out) const override {
     out.clear();
     if (ends_.empty()) return true;
@@ -155,6 +160,31 @@ class SbRenderer final : public Renderer {
       t *= 1.0 - double(n.opacity);
     }
     return true;
+  }
+
+  std::uint32_t key_below(int x, int y, std::uint32_t from, double t) const override {
+    if (ends_.empty()) return UINT32_MAX;
+    double tr = 1.0;
+    const std::size_t i = index(x, y);
+    for (auto it = store_.begin(i), end = store_.end(i); it != end; ++it) {
+      tr *= 1.0 - double((*it).opacity);
+      const auto key = static_cast<std::uint32_t>((*it).object_num);
+      if (key >= from && tr < t) return key + 1;
+    }
+    return UINT32_MAX;
+  }
+  // 8-bit colours (tests/worlds.h, sb_excess) and float round-off.
+  double rounding_bound(int, int) const override { return 0.5 / 255.0 + 2e-6; }
+
+  double transmittance_before(int x, int y, std::uint32_t key) const override {
+    if (ends_.empty()) return 1.0;
+    double t = 1.0;
+    const std::size_t i = index(x, y);
+    for (auto it = store_.begin(i), end = store_.end(i); it != end; ++it) {
+      if (static_cast<std::uint32_t>((*it).object_num) >= key) break;
+      t *= 1.0 - double((*it).opacity);
+    }
+    return t;
   }
 
   std::vector<glm::vec4> image() const override { return image_; }

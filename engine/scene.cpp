@@ -171,6 +171,7 @@ double Scene::edited_opacity(const SceneState& state, int x, int y, std::uint8_t
 }
 
 Scene::Segment Scene::segment(const SceneState& state, int x, int y, std::uint32_t j) const {
+  if (j < fine_until(state, x, y)) return {j, 0};
   int l = pixel_level(state, x, y);
   std::uint32_t key = align(j, l);
   for (const Refinement& r : state.refinements)
@@ -382,8 +383,10 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   // A pixel without refinements samples its own level all along, at keys
   // that stay aligned to it.
   const int own_level = pixel_level(state, x, y);
+  // Keys below fine_end sample level 0; it is a multiple of every factor.
+  const std::uint32_t fine_end = fine_until(state, x, y);
   while (j < hi) {
-    const Segment seg{j, refined ? level_at(mine, own_level, j) : own_level};
+    const Segment seg{j, j < fine_end ? 0 : refined ? level_at(mine, own_level, j) : own_level};
     const int f = static_cast<int>(factors_[static_cast<std::size_t>(seg.level)]);
     const double t = (double(j) + 0.5 * f) * step_world_;
     if (t >= ray.t1) {
@@ -421,6 +424,8 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
         } else if (!refined) {
           next = hi;
         }
+        // Not past the end of the fine front: the own level resumes there.
+        if (j < fine_end) next = std::min(next, fine_end);
         counters.skipped += (next - j) / static_cast<std::uint32_t>(f);
         if (keep == Keep::all)
           for (std::uint32_t k = j; k < next; k += static_cast<std::uint32_t>(f))

@@ -119,6 +119,11 @@ struct SceneState {
   // pixel by pixel (the same as one full-depth refinement per pixel, kept
   // as a table so that a lookup stays O(1)).
   std::vector<std::uint8_t> pixel_levels;
+  // Per pixel (row-major), the keys below which its ray samples level 0
+  // (the full data) whatever its level: the front of the ray that the
+  // adaptive progressive schedule has refined, a multiple of the coarsest
+  // level's factor; empty = 0 everywhere.
+  std::vector<std::uint32_t> fine_until;
   std::vector<OpacityEdit> edits;
   std::vector<Refinement> refinements;
 };
@@ -174,6 +179,10 @@ class Scene {
     return state.pixel_levels.empty() ? state.base
                                       : state.pixel_levels[static_cast<std::size_t>(y) * width() + x];
   }
+  // The keys below which pixel (x, y) samples level 0 (SceneState::fine_until).
+  std::uint32_t fine_until(const SceneState& state, int x, int y) const {
+    return state.fine_until.empty() ? 0 : state.fine_until[static_cast<std::size_t>(y) * width() + x];
+  }
   // Classification and shading of level `level` at world point p, lit and
   // seen along `dir` (as a ray sample is): false when transparent. The
   // opacity is the transfer function's, for its unit distance, not
@@ -181,6 +190,9 @@ class Scene {
   bool classify(int level, const glm::dvec3& p, const glm::dvec3& dir, Sample& s) const;
   // The world length of one finest sample step (options().step voxels).
   double step_world() const { return step_world_; }
+  // A level's sample step over the transfer function's unit distance (what
+  // its opacities are corrected by).
+  double opacity_ratio(int level) const { return levels_.at(static_cast<std::size_t>(level)).opacity_ratio; }
   // Bytes and build seconds of the gradient bricks over all levels (0
   // when shading or skipping is off).
   std::size_t brick_bytes() const;

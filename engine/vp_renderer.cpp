@@ -102,6 +102,35 @@ class VpRenderer final : public Renderer {
     refine_listed(pixels, level, counters, [&](auto&&... a) { refine_pixel(a...); });
   }
 
+  void refine_fronts(std::span<const FrontRefinement> list, Counters& counters) override {
+    if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
+    refine_listed_fronts(list, counters, [&](auto&&... a) { refine_pixel(a...); });
+  }
+
+  double transmittance_before(int x, int y, std::uint32_t key) const override {
+    if (!plane_) return 1.0;
+    double t = 1.0;
+    for (const SampleRecord& r : plane_->samples(x, y)) {
+      if (r.id >= key) break;
+      t = absorb(t, r.opacity);
+    }
+    return t;
+  }
+  std::uint32_t key_below(int x, int y, std::uint32_t from, double t) const override {
+    if (!plane_) return UINT32_MAX;
+    double tr = 1.0;
+    for (const SampleRecord& r : plane_->samples(x, y)) {
+      tr = absorb(tr, r.opacity);
+      if (r.id >= from && tr < t) return r.id + 1;
+    }
+    return UINT32_MAX;
+  }
+  double rounding_bound(int x, int y) const override {
+    if (!plane_) return 0.0;
+    const int n = plane_->cells_per_pixel();
+    return std::max(carry_bound(plane_->samples(x, y), n) + 0.5 / 255.0, 0.5 / n);
+  }
+
   bool contributions(int x, int y, std::vector<Contribution>& out) const override {
     out.clear();
     if (!plane_) return true;

@@ -101,7 +101,7 @@ std::string fmt(double v, int digits = 4) { return std::isfinite(v) ? format_num
 
 int cmd_progressive(Args& args) {
   std::vector<std::string> valued{"volume", "tf",      "grid",    "phantom", "scale",      "method", "out",
-                                  "levels", "budget-s", "target-rmse", "roi", "batches", "repeat", "sb-samples"};
+                                  "levels", "budget-s", "target-rmse", "roi", "batches", "repeat", "sb-samples", "schedule"};
   for (const auto& o : scene_option_names()) valued.push_back(o);
   for (const auto& o : plane_option_names()) valued.push_back(o);
   args.accept(valued, {"no-shading", "no-images"});
@@ -110,7 +110,8 @@ int cmd_progressive(Args& args) {
         "usage: vplane progressive [--volume] FILE | --phantom KIND [--scale S]  --out DIR\n"
         "                          [--method vp|sb|sb-array|exact[,...]] [--tf TF.json] [--grid NAME]\n"
         "                          [--levels L] [--budget-s T] [--target-rmse E] [--roi x0,y0,x1,y1]\n"
-        "                          [--batches N] [--repeat R] [--no-images] [camera, sampling and plane options\n"
+        "                          [--batches N] [--schedule pixels|segments] [--repeat R] [--no-images]\n"
+        "                          [camera, sampling and plane options\n"
         "                          as for vplane render]\n\n"
         "A coarse image from level L of the pyramid (default 3: samples 2^L steps apart, opacity\n"
         "corrected), then passes that take every pixel one level finer until level 0, the time budget\n"
@@ -119,6 +120,10 @@ int cmd_progressive(Args& args) {
         "re-renders each level from scratch. In a pass the pixels of the region of interest go first,\n"
         "then the others by an error estimate (octree value range times the share of the pixel each\n"
         "sample holds), in N batches (default 16). Several methods run interleaved, R times each\n"
+        "--schedule segments: vp and sb instead take each ray's front to level 0, segment by segment,\n"
+        "the segments with the largest error bound first (octree value ranges through the transfer\n"
+        "function, weighted by the transmittance in front), leaving coarse what the bound proves\n"
+        "homogeneous; the bound on the rmse is logged with each point.\n"
         "(default 1; with more, one warm-up run each first). Writes DIR/anytime.csv (method, run, elapsed_s, samples, rmse, ...),\n"
         "DIR/anytime.md (median time to each error level, bytes by structure), DIR/reference.png and\n"
         "each pass's image of the first run, DIR/<method>_L<level>.png, unless --no-images.\n");
@@ -138,6 +143,9 @@ int cmd_progressive(Args& args) {
   const double budget = args.get_double("budget-s", std::numeric_limits<double>::infinity(), 1e-6, 1e9);
   const double target = args.get_double("target-rmse", 0.0, 1e-9, 1.0);
   const int batches = static_cast<int>(args.get_int("batches", 16, 1, 4096));
+  const std::string schedule = args.get_or("schedule", "pixels");
+  if (schedule != "pixels" && schedule != "segments")
+    throw datasets::InputError(args.command(), "--schedule must be pixels or segments, not '" + schedule + "'");
   const int repeat = static_cast<int>(args.get_int("repeat", 1, 1, 100));
   const int scale = static_cast<int>(args.get_int("scale", 1, 1, 8));
   engine::PlaneConfig pc = plane_config_from(args);
@@ -212,6 +220,7 @@ int cmd_progressive(Args& args) {
   popt.target_rmse = target;
   popt.roi = roi;
   popt.batches = batches;
+  popt.schedule = schedule == "segments" ? engine::Schedule::segments : engine::Schedule::pixels;
   install_interrupt_handlers();
   // Freed memory stays with the process, so that no method pays the page
   // faults of memory another method just gave back; with several runs, one
@@ -271,13 +280,14 @@ int cmd_progressive(Args& args) {
       << ", step " << so.step << ", termination " << so.termination << ", K " << pc.rate << "\n";
   if (stopped) csv << "# interrupted by " << interrupt_name() << "; runs not listed were not run\n";
   if (roi) csv << "# roi_rmse: rmse over the region of interest " << roi->x0 << "," << roi->y0 << "," << roi->x1 << "," << roi->y1 << "\n";
-  csv << "method,run,point,elapsed_s,samples,rmse,level,refined_pixels,pass_end,roi_rmse\n";
+  csv << "method,run,point,elapsed_s,samples,rmse,level,refined_pixels,pass_end,roi_rmse,bound\n";
   for (const Run& r : runs)
     for (std::size_t i = 0; i < r.result.log.size(); ++i) {
       const auto& p = r.result.log[i];
       csv << engine::method_name(r.method) << "," << r.run << "," << i << "," << format_number(p.elapsed_s, 6) << ","
           << p.samples << "," << format_number(p.rmse, 6) << "," << p.level << "," << p.refined << ","
-          << (p.pass_end ? 1 : 0) << "," << (i < r.roi_rmse.size() ? format_number(r.roi_rmse[i], 6) : std::string()) << "\n";
+          << (p.pass_end ? 1 : 0) << "," << (i < r.roi_rmse.size() ? format_number(r.roi_rmse[i], 6) : std::string()) << ","
+          << (std::isfinite(p.bound) ? format_number(p.bound, 6) : std::string()) << "\n";
     }
   datasets::write_file_atomically((fs::path(out) / "anytime.csv").string(), [&](std::ostream& o) { o << csv.str(); });
 
@@ -293,6 +303,7 @@ int cmd_progressive(Args& args) {
   md << "Volume " << datasets::to_string(vol->dims()) << ", camera " << camera.describe() << ", first image from level "
      << top << " (samples " << (1 << top) << " steps apart), step " << so.step << ", termination " << so.termination
      << ", vp K = " << pc.rate << ", " << batches << " batches a pass" << (roi ? ", with a region of interest" : "")
+     << ", schedule " << schedule
      << "; " << repeat << " run(s) per method, interleaved; times are medians of work time (error measurement and "
      << "image writing excluded). Error: rmse over RGBA against the exact level-0 image.\n\n";
   md << "| method | first image (s) | its rmse | ";

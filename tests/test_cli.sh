@@ -515,7 +515,7 @@ rm -f big.raw big.raw.json
 # progressive: three methods side by side on the sloth, stop conditions,
 # and bad input.
 ok "progressive" progressive sloth.vdb --method vp,sb,exact --levels 2 --batches 4 --roi 40,60,80,120 --out pg 2>/dev/null
-if grep -q '^method,run,point,elapsed_s,samples,rmse,level,refined_pixels,pass_end,roi_rmse$' pg/anytime.csv &&
+if grep -q '^method,run,point,elapsed_s,samples,rmse,level,refined_pixels,pass_end,roi_rmse,bound$' pg/anytime.csv &&
   grep -q '^# commit: ' pg/anytime.csv && [ "$(grep -c '^vp,0,' pg/anytime.csv)" -ge 5 ] &&
   [ "$(grep -c '^exact,0,' pg/anytime.csv)" -eq 3 ] && grep -q '^| vp |' pg/anytime.md &&
   grep -q 'octrees of levels 0..2' pg/anytime.md; then
@@ -533,6 +533,14 @@ ok "progressive budget" progressive sloth.vdb --levels 2 --budget-s 1e-6 --no-im
   fail "progressive budget: $(cat pg2/anytime.md 2>/dev/null | tail -3)"
 ok "progressive target" progressive sloth.vdb --levels 2 --target-rmse 0.1 --no-images --out pg2 2>/dev/null &&
   grep -q '| target |' pg2/anytime.md && passed=$((passed + 1)) || fail "progressive target: $(tail -3 pg2/anytime.md)"
+# The segment schedule: vp and sb end at level 0 within their rounding, and
+# every point's error bound is at least its measured rmse.
+ok "progressive segments" progressive sloth.vdb --method vp,sb --levels 2 --schedule segments --no-images --out pg3 2>/dev/null &&
+  grep -q 'schedule segments' pg3/anytime.md &&
+  awk -F, '!/^#/ && $1 != "method" { n++; if ($3 > 0 && ($11 == "" || $11 + 0 < $6 + 0)) bad++; last[$1] = $6; lvl[$1] = $7 } END {
+    exit !(n >= 4 && bad == 0 && lvl["vp"] == 0 && lvl["sb"] == 0 && last["vp"] < 0.01 && last["sb"] <= 0.5 / 255) }' pg3/anytime.csv &&
+  passed=$((passed + 1)) || fail "progressive segments: $(tail -4 pg3/anytime.csv)"
+bad "progressive schedule" "--schedule must be pixels or segments" progressive sloth.vdb --schedule levels --out pg3
 rm -rf pg pg2
 bad "progressive unknown method" "bogus" progressive sloth.vdb --method vp,bogus --out pgx
 bad "progressive method twice" "twice" progressive sloth.vdb --method vp,vp --out pgx

@@ -325,6 +325,173 @@ TEST(Progressive, ImagesAndCountersDoNotDependOnThreadsOrRuns) {
   }
 }
 
+// The segment schedule (engine::front_bound): with a zero target and no
+// homogeneous shortcut it ends at the full refinement's image, bit for bit
+// (no early termination: every ray runs to its end in both).
+TEST(ProgressiveSegments, ZeroTargetGivesTheFullRefinementsImage) {
+  auto v = shells(51, {24, 20, 36});
+  engine::SceneOptions o;
+  o.termination = 0.0;
+  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
+  for (auto m : {engine::Method::vp, engine::Method::sb, engine::Method::exact}) {
+    SCOPED_TRACE(std::string(engine::method_name(m)));
+    auto full = engine::make_renderer(m, *sc, at(2), plane(8));
+    auto seg = engine::make_renderer(m, *sc, at(2), plane(8));
+    engine::ProgressiveOptions po;
+    po.batches = 4;
+    const auto rf = engine::run_progressive(*full, po);
+    po.schedule = engine::Schedule::segments;
+    po.skip_homogeneous = false;
+    const auto rs = engine::run_progressive(*seg, po);
+    EXPECT_EQ(rs.stopped_by, "level 0");
+    EXPECT_EQ(seg->validate(), "");
+    if (m != engine::Method::vp) {
+      // exact re-renders; sb recomposites from its running transmittance,
+      // so the order of insertions moves the float round-off.
+      EXPECT_LE(max_diff(seg->image(), full->image()), 2e-6);
+    } else {
+      // The carry counts depend on the samples only: the same plane.
+      EXPECT_EQ(seg->image(), full->image()) << max_diff(seg->image(), full->image());
+      // Fronts stop where nothing behind can show: fewer samples.
+      EXPECT_LE(rs.counters.samples, rf.counters.samples);
+    }
+  }
+}
+
+// At every point of the log, for vp and sb, shaded, with early
+// termination, parallel and perspective: each pixel's bound is at least
+// its error against the exact level-0 image in every channel, and the
+// logged rmse bound at least the measured rmse.
+TEST(ProgressiveSegments, TheBoundIsNeverBelowTheMeasuredError) {
+  auto v = shells(52, {22, 18, 30});
+  for (int persp = 0; persp < 2; ++persp) {
+    engine::SceneOptions o;
+    o.termination = 0.01;
+    const auto cam = persp ? engine::Camera::perspective(v->dims(), v->spacing(), glm::dvec3(24, 12, -20),
+                                                         glm::dvec3(10, 9, 15), glm::dvec3(0, 1, 0), 35.0, 20, 18)
+                           : engine::Camera::ortho_z(v->dims(), v->spacing());
+    auto sc = pyramid_scene(v, cam, o, 2);
+    auto ref = engine::make_renderer(engine::Method::exact, *sc, at(0));
+    engine::Counters c;
+    ref->render(c);
+    const auto truth = ref->image();
+    for (auto m : {engine::Method::vp, engine::Method::sb}) {
+      SCOPED_TRACE(std::string(engine::method_name(m)) + (persp ? " perspective" : " ortho"));
+      auto r = engine::make_renderer(m, *sc, at(2), plane(8));
+      engine::ProgressiveOptions po;
+      po.batches = 6;
+      po.schedule = engine::Schedule::segments;
+      engine::ProgressiveHooks hooks;
+      int checked = 0;
+      hooks.error = [&](const engine::Renderer& rr) {
+        const auto img = rr.image();
+        double sq = 0.0;
+        for (int y = 0; y < sc->height(); ++y)
+          for (int x = 0; x < sc->width(); ++x) {
+            const double b = engine::front_bound(rr, x, y, 1.0).bound;
+            const std::size_t i = static_cast<std::size_t>(y) * sc->width() + x;
+            for (int ch = 0; ch < 4; ++ch) {
+              const double e = std::abs(double(img[i][ch]) - truth[i][ch]);
+              EXPECT_LE(e, b) << x << "," << y << " channel " << ch;
+              sq += e * e;
+            }
+          }
+        ++checked;
+        return std::sqrt(sq / (4.0 * double(img.size())));
+      };
+      const auto res = engine::run_progressive(*r, po, hooks);
+      EXPECT_GE(checked, 3);
+      // The first image's point comes before the first bound.
+      ASSERT_GE(res.log.size(), 3u);
+      for (std::size_t k = 1; k < res.log.size(); ++k) EXPECT_GE(res.log[k].bound, res.log[k].rmse);
+      EXPECT_LT(res.log.back().bound, res.log[1].bound);
+    }
+  }
+}
+
+// A volume of one value: every segment inside it is homogeneous under the
+// transfer function, so only those at its faces (partly outside) are
+// refined, and the image is the exact level-0 one up to rounding.
+TEST(ProgressiveSegments, HomogeneousSegmentsAreNeverRefined) {
+  auto v = std::make_shared<datasets::Volume>(datasets::Dims{16, 16, 40}, 100.0f);
+  engine::SceneOptions o;
+  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
+  auto ref = engine::make_renderer(engine::Method::exact, *sc, at(0));
+  engine::Counters c;
+  ref->render(c);
+  auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(8));
+  engine::ProgressiveOptions po;
+  po.schedule = engine::Schedule::segments;
+  const auto res = engine::run_progressive(*r, po);
+  EXPECT_GT(res.homogeneous, 0u);
+  for (int y = 0; y < sc->height(); ++y)
+    for (int x = 0; x < sc->width(); ++x) {
+      const engine::FrontBound b = engine::front_bound(*r, x, y, 0.0);
+      EXPECT_EQ(b.largest, 0.0) << x << "," << y;
+      EXPECT_GT(b.homogeneous, 0u);
+    }
+  // Each ray's front went no further than its first segment (the one at the face).
+  EXPECT_LE(res.segments_refined, static_cast<std::uint64_t>(sc->width()) * sc->height());
+  EXPECT_LE(max_diff(r->image(), ref->image()), 1.0 / 64 + 1.0 / 255);
+}
+
+TEST(ProgressiveSegments, ImagesDoNotDependOnThreads) {
+  auto v = shells(53, {30, 26, 40});
+  engine::SceneOptions o;
+  o.termination = 0.02;
+  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
+  std::vector<glm::vec4> img[2];
+  std::uint64_t samples[2];
+  for (int k = 0; k < 2; ++k) {
+    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(k + 1));
+    auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(8));
+    engine::ProgressiveOptions po;
+    po.schedule = engine::Schedule::segments;
+    const auto res = engine::run_progressive(*r, po);
+    img[k] = r->image();
+    samples[k] = res.counters.samples;
+  }
+  EXPECT_EQ(img[0], img[1]);
+  EXPECT_EQ(samples[0], samples[1]);
+}
+
+TEST(ProgressiveSegments, RefineFrontsRejectsBadInput) {
+  auto v = shells(54);
+  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), {}, 2);
+  auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(4));
+  engine::Counters c;
+  r->render(c);
+  const std::vector<engine::Renderer::FrontRefinement> off{{static_cast<std::uint32_t>(sc->width() * sc->height()), 4}};
+  EXPECT_THROW(r->refine_fronts(off, c), std::invalid_argument);
+  const std::vector<engine::Renderer::FrontRefinement> odd{{0, 3}};
+  EXPECT_THROW(r->refine_fronts(odd, c), std::invalid_argument);
+}
+
+TEST(TransferFunctionRange, RampsClassesAndGaps) {
+  const auto tf = tf_from(R"({"unit_distance": 1, "classes": [
+    {"name": "a", "range": [0, 10], "color": [1, 0, 0], "opacity": [[2, 0.1], [6, 0.5]]},
+    {"name": "b", "range": [20, 30], "color": [0, 0, 1], "opacity": [[20, 0.2], [30, 0.2]]}]})");
+  auto r = tf.range(3, 5);
+  EXPECT_FLOAT_EQ(r.opacity_lo, 0.2f);
+  EXPECT_FLOAT_EQ(r.opacity_hi, 0.4f);
+  EXPECT_FALSE(r.constant);
+  r = tf.range(6.5f, 9);  // the held end of the ramp
+  EXPECT_FLOAT_EQ(r.opacity_lo, 0.5f);
+  EXPECT_FLOAT_EQ(r.opacity_hi, 0.5f);
+  EXPECT_TRUE(r.constant);
+  r = tf.range(5, 25);  // a, the gap, b
+  EXPECT_EQ(r.opacity_lo, 0.0f);
+  EXPECT_FLOAT_EQ(r.opacity_hi, 0.5f);
+  EXPECT_EQ(r.colour_lo, glm::vec3(0, 0, 0));
+  EXPECT_EQ(r.colour_hi, glm::vec3(1, 0, 1));
+  r = tf.range(12, 18);  // the gap only
+  EXPECT_EQ(r.opacity_hi, 0.0f);
+  EXPECT_TRUE(r.constant);
+  r = tf.range(std::numeric_limits<float>::quiet_NaN(), 1);  // unknown: everything
+  EXPECT_EQ(r.opacity_lo, 0.0f);
+  EXPECT_FLOAT_EQ(r.opacity_hi, 0.5f);
+}
+
 TEST(Progressive, RefinePixelsRejectsBadInput) {
   auto v = shells(48);
   auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), {}, 1);
