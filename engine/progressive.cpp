@@ -217,16 +217,23 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, double ta
   if (behind) sum += 2.0 * t, fb.largest = std::max(fb.largest, 2.0 * t);
   fb.refinable = std::min({sum, t_front, 1.0});
   fb.bound = fb.refinable + slack;
-  const auto end = static_cast<std::uint32_t>(std::min(std::ceil(ray.t1 / step / f) * f, double(UINT32_MAX - f)));
-  if (fb.largest > 0.0 && front < end) {
-    if (tau <= 0.0) {
-      fb.until = end;
-    } else if (fb.refinable >= tau) {
-      const std::uint32_t to = renderer.key_below(x, y, front, 0.5 * tau);
-      fb.until = std::min(end, std::max(front + f, to == UINT32_MAX ? end : (to + f - 1) / f * f));
-    }
-  }
+  fb.until = until(renderer, x, y, fb, tau);
   return fb;
+}
+
+std::uint32_t FrontBounder::until(const Renderer& renderer, int x, int y, const FrontBound& fb, double tau) const {
+  const Scene& scene = scene_;
+  const std::uint32_t front = scene.fine_until(renderer.state(), x, y);
+  const Ray ray = scene.camera().ray(x, y);
+  if (!ray.hits() || !(fb.largest > 0.0)) return front;
+  const auto f = static_cast<std::uint32_t>(scene.factor(scene.pixel_level(renderer.state(), x, y)));
+  const double step = scene.step_world();
+  const auto end = static_cast<std::uint32_t>(std::min(std::ceil(ray.t1 / step / f) * f, double(UINT32_MAX - f)));
+  if (front >= end) return front;
+  if (tau <= 0.0) return end;
+  if (fb.refinable < tau) return front;
+  const std::uint32_t to = renderer.key_below(x, y, front, 0.5 * tau);
+  return std::min(end, std::max(front + f, to == UINT32_MAX ? end : (to + f - 1) / f * f));
 }
 
 double pixel_estimate(const Renderer& renderer, int x, int y, std::vector<Renderer::Contribution>& cs) {
@@ -370,18 +377,17 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
         batch.assign(pixels.begin() + static_cast<std::ptrdiff_t>(at),
                      pixels.begin() + static_cast<std::ptrdiff_t>(std::min(pixels.size(), at + batch_size)));
         std::sort(batch.begin(), batch.end());  // memory order for the refinement
-        bound(batch, tau);  // the fronts for this tau
-        const Clock::duration sel = Clock::now() - t0;
-        t0 = Clock::now();
         list.clear();
         for (std::uint32_t p : batch) {
           const int x = static_cast<int>(p % static_cast<std::uint32_t>(w)), y = static_cast<int>(p / static_cast<std::uint32_t>(w));
-          const std::uint32_t until = (fb[p].until + f_max - 1) / f_max * f_max;
+          const std::uint32_t until = (bounder.until(renderer, x, y, fb[p], tau) + f_max - 1) / f_max * f_max;
           const std::uint32_t was = scene.fine_until(renderer.state(), x, y);
           if (until <= was) continue;
           list.push_back({p, until});
           res.segments_refined += (until - was) / static_cast<std::uint32_t>(scene.factor(scene.pixel_level(renderer.state(), x, y)));
         }
+        const Clock::duration sel = Clock::now() - t0;
+        t0 = Clock::now();
         renderer.refine_fronts(list, res.counters);
         const Clock::duration ref = Clock::now() - t0;
         t0 = Clock::now();

@@ -147,6 +147,8 @@ class FrontBounder {
   // The bound of pixel (x, y) of `renderer` (a renderer of the same scene
   // whose pixel is at the bounder's level): tau picks `until`.
   FrontBound bound(const Renderer& renderer, int x, int y, double tau, bool skip_homogeneous = true) const;
+  // The front for threshold tau of a pixel whose bound is fb (no walk).
+  std::uint32_t until(const Renderer& renderer, int x, int y, const FrontBound& fb, double tau) const;
   struct Leaf {
     float lo, hi;             // sampled value range
     bool unknown, constant;   // a non-finite voxel; one opacity and colour

@@ -44,6 +44,8 @@ Scene::Scene(Camera camera, std::vector<LevelSpec> specs, datasets::TransferFunc
   if (!(options_.termination >= 0.0 && options_.termination < 1.0))
     throw std::invalid_argument("scene: the termination threshold must be in [0, 1)");
   if (options_.brick < 0 || options_.brick > 1024) throw std::invalid_argument("scene: brick size must be in [0, 1024]");
+  for (const LevelSpec& s : specs)
+    if (s.leaf < 0 || s.leaf > 1024) throw std::invalid_argument("scene: a level's leaf size must be in [0, 1024]");
   step_world_ = options_.step * camera_.voxel();
   stop_ = options_.termination > 0.0 ? std::log(options_.termination) : -std::numeric_limits<double>::infinity();
   const auto& d0 = specs[0].volume->dims();
@@ -82,7 +84,7 @@ Scene::Scene(Camera camera, std::vector<LevelSpec> specs, datasets::TransferFunc
   // function is transparent over the values its samples can read.
   if (options_.brick > 0)
     for (Level& lv : levels_) {
-      lv.tree = std::make_shared<octree::Octree>(lv.spec.volume, tf_, options_.brick);
+      lv.tree = std::make_shared<octree::Octree>(lv.spec.volume, tf_, lv.spec.leaf > 0 ? lv.spec.leaf : options_.brick);
       build_bricks(lv);
     }
 }

@@ -58,6 +58,10 @@ struct LevelSpec {
   std::shared_ptr<const datasets::Volume> volume;
   int factor = 1;
   std::string name;  // "full", "z/2", ... for reports
+  // This level's octree leaf in its own voxels (0: SceneOptions::brick). A
+  // pyramid level 2^L coarser skips empty space as finely as level 0 with
+  // leaves of brick / 2^L voxels.
+  int leaf = 0;
 };
 
 // Counters every renderer, render and edit reports (summed over pixels).

@@ -104,27 +104,29 @@ int cmd_progressive(Args& args) {
                                   "levels", "budget-s", "target-rmse", "roi", "batches", "repeat", "sb-samples", "schedule"};
   for (const auto& o : scene_option_names()) valued.push_back(o);
   for (const auto& o : plane_option_names()) valued.push_back(o);
-  args.accept(valued, {"no-shading", "no-images"});
+  args.accept(valued, {"no-shading", "no-images", "same-leaves"});
   if (args.help()) {
     std::printf(
         "usage: vplane progressive [--volume] FILE | --phantom KIND [--scale S]  --out DIR\n"
         "                          [--method vp|sb|sb-array|exact[,...]] [--tf TF.json] [--grid NAME]\n"
         "                          [--levels L] [--budget-s T] [--target-rmse E] [--roi x0,y0,x1,y1]\n"
-        "                          [--batches N] [--schedule pixels|segments] [--repeat R] [--no-images]\n"
-        "                          [camera, sampling and plane options\n"
+        "                          [--batches N] [--schedule segments|pixels] [--same-leaves] [--repeat R]\n"
+        "                          [--no-images] [camera, sampling and plane options\n"
         "                          as for vplane render]\n\n"
         "A coarse image from level L of the pyramid (default 3: samples 2^L steps apart, opacity\n"
-        "corrected), then passes that take every pixel one level finer until level 0, the time budget\n"
-        "T (work time, s) or the error target E (rmse against the exact level-0 image). vp refines\n"
-        "through the virtual plane's refinement operator, sb and sb-array by inserting nodes, exact\n"
-        "re-renders each level from scratch. In a pass the pixels of the region of interest go first,\n"
-        "then the others by an error estimate (octree value range times the share of the pixel each\n"
-        "sample holds), in N batches (default 16). Several methods run interleaved, R times each\n"
-        "--schedule segments: vp and sb instead take each ray's front to level 0, segment by segment,\n"
-        "the segments with the largest error bound first (octree value ranges through the transfer\n"
-        "function, weighted by the transmittance in front), leaving coarse what the bound proves\n"
-        "homogeneous; the bound on the rmse is logged with each point.\n"
-        "(default 1; with more, one warm-up run each first). Writes DIR/anytime.csv (method, run, elapsed_s, samples, rmse, ...),\n"
+        "corrected, each level's octree leaves as wide in the volume as level 0's unless\n"
+        "--same-leaves), then refinement until level 0, the time budget T (work time, s) or the error\n"
+        "target E (rmse against the exact level-0 image). exact re-renders each level from scratch.\n"
+        "--schedule segments (default): vp and sb take each ray's front to level 0, segment by\n"
+        "segment, the pixels with the largest error bound first (octree value ranges through the\n"
+        "transfer function and the transmittance left behind the front), in rounds of a halving\n"
+        "threshold, leaving coarse what the bound proves homogeneous; the rmse bound is logged with\n"
+        "each point. --schedule pixels: passes that take every pixel one level finer, the region of\n"
+        "interest first, then by an error estimate (octree value range times the share of the pixel\n"
+        "each sample holds). vp refines through the virtual plane's refinement operator, sb and\n"
+        "sb-array by inserting nodes. Batches of 1/N of the covered pixels (default 16). Several\n"
+        "methods run interleaved, R times each (default 1; with more, one warm-up run each first).\n"
+        "Writes DIR/anytime.csv (method, run, elapsed_s, samples, rmse, ..., bound),\n"
         "DIR/anytime.md (median time to each error level, bytes by structure), DIR/reference.png and\n"
         "each pass's image of the first run, DIR/<method>_L<level>.png, unless --no-images.\n");
     return 0;
@@ -143,7 +145,8 @@ int cmd_progressive(Args& args) {
   const double budget = args.get_double("budget-s", std::numeric_limits<double>::infinity(), 1e-6, 1e9);
   const double target = args.get_double("target-rmse", 0.0, 1e-9, 1.0);
   const int batches = static_cast<int>(args.get_int("batches", 16, 1, 4096));
-  const std::string schedule = args.get_or("schedule", "pixels");
+  const std::string schedule = args.get_or("schedule", "segments");
+  const bool coarse_leaves = !args.flag("same-leaves");
   if (schedule != "pixels" && schedule != "segments")
     throw datasets::InputError(args.command(), "--schedule must be pixels or segments, not '" + schedule + "'");
   const int repeat = static_cast<int>(args.get_int("repeat", 1, 1, 100));
@@ -187,7 +190,11 @@ int cmd_progressive(Args& args) {
   const octree::Pyramid pyramid(vol, top);
   const engine::Camera camera = make_camera(cam, *vol, where);
   std::vector<engine::LevelSpec> levels;
-  for (int l = 0; l <= top; ++l) levels.push_back({pyramid.level(l), 1 << l, std::string("L").append(std::to_string(l))});
+  // Each level's octree leaves as wide as level 0's in the volume (2 of its
+  // voxels at least), so that the first image skips empty space as finely.
+  for (int l = 0; l <= top; ++l)
+    levels.push_back({pyramid.level(l), 1 << l, std::string("L").append(std::to_string(l)),
+                      coarse_leaves ? std::max(2, so.brick >> l) : 0});
   const auto tb = std::chrono::steady_clock::now();
   engine::Scene scene(camera, std::move(levels), std::move(tf), so);
   const double tree_s = std::chrono::duration<double>(std::chrono::steady_clock::now() - tb).count();

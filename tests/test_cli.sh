@@ -514,7 +514,7 @@ rm -f big.raw big.raw.json
 
 # progressive: three methods side by side on the sloth, stop conditions,
 # and bad input.
-ok "progressive" progressive sloth.vdb --method vp,sb,exact --levels 2 --batches 4 --roi 40,60,80,120 --out pg 2>/dev/null
+ok "progressive" progressive sloth.vdb --method vp,sb,exact --levels 2 --batches 4 --schedule pixels --roi 40,60,80,120 --out pg 2>/dev/null
 if grep -q '^method,run,point,elapsed_s,samples,rmse,level,refined_pixels,pass_end,roi_rmse,bound$' pg/anytime.csv &&
   grep -q '^# commit: ' pg/anytime.csv && [ "$(grep -c '^vp,0,' pg/anytime.csv)" -ge 5 ] &&
   [ "$(grep -c '^exact,0,' pg/anytime.csv)" -eq 3 ] && grep -q '^| vp |' pg/anytime.md &&
