@@ -159,11 +159,33 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, double ta
   const double first = std::max(0.0, std::floor(ray.t0 / step));
   std::uint32_t k = std::max(front, static_cast<std::uint32_t>(first) / f * f);
   bool behind = false;  // the walk stopped before the ray's end
+  // Empty space: a segment whose fine samples and coarse sample all lie
+  // where the octrees of level 0 and of the level are transparent adds
+  // nothing; the walk jumps over such runs of segments.
+  octree::Octree::RayCursor cur_f(*fine, ray.origin, ray.dir), cur_c(*coarse, ray.origin, ray.dir);
+  octree::Octree::RayCursor::Span sf{-1.0, -1.0}, sc{-1.0, -1.0};
   for (;; k += f) {
     if (double(k) * step >= ray.t1) break;
     if (t < 1e-4) {
       behind = true;
       break;
+    }
+    {
+      const double first_t = std::max(ray.t0, (double(k) + 0.5) * step), tc0 = (double(k) + 0.5 * f) * step;
+      if (first_t >= sf.b) sf = cur_f.next(first_t);
+      if (tc0 >= sc.b) sc = cur_c.next(tc0);
+      // Both next visible spans start past this segment's samples: jump to
+      // the segment holding the nearer start.
+      const double last_t = (double(k + f) - 0.5) * step;
+      if (sf.a > last_t && sc.a > tc0) {
+        const double a = std::min(sf.a, sc.a);
+        if (!std::isfinite(a) || a >= ray.t1) break;
+        const auto to = static_cast<std::uint32_t>(std::floor(a / step)) / f * f;
+        if (to > k) {
+          k = to - f;  // the loop's increment lands on it
+          continue;
+        }
+      }
     }
     // The keys of the segment inside the ray's box, and what they read.
     std::uint32_t i0 = k, i1 = k + f - 1;
@@ -232,7 +254,7 @@ std::uint32_t FrontBounder::until(const Renderer& renderer, int x, int y, const 
   if (front >= end) return front;
   if (tau <= 0.0) return end;
   if (fb.refinable < tau) return front;
-  const std::uint32_t to = renderer.key_below(x, y, front, 0.5 * tau);
+  const std::uint32_t to = renderer.key_below(x, y, front, 0.25 * tau);
   return std::min(end, std::max(front + f, to == UINT32_MAX ? end : (to + f - 1) / f * f));
 }
 
@@ -328,12 +350,11 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
   }
 
   if (options.schedule == Schedule::segments) {
-    // Ray fronts to level 0, segment by segment, the segments with the
-    // largest error bound first (front_bound): rounds with a threshold tau
-    // that halves, each taking every pixel whose largest e is at least tau
-    // through its last segment with e >= tau, in batches by that e; the
-    // region of interest first, whole. Pixels whose bound changed are
-    // bounded again after each batch.
+    // Ray fronts to level 0, the pixels with the largest error bound first
+    // (FrontBounder): rounds with a threshold tau that falls 4-fold, each taking
+    // every pixel whose bound is at least tau, in batches; the region of
+    // interest first, whole. Pixels whose bound changed are bounded again
+    // after each batch.
     t0 = Clock::now();
     const auto n = static_cast<std::size_t>(w) * h;
     const auto f_max = static_cast<std::uint32_t>(scene.factor(scene.levels() - 1));
@@ -368,15 +389,14 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
     std::vector<std::uint32_t> selected, batch;
     std::vector<Renderer::FrontRefinement> list;
     // Takes `pixels` through their segments with e >= tau; true on a stop.
+    // A round's pixels are within a factor 2 of each other's bound: they go
+    // in memory order (sorting 400,000 of them by bound cost 30 ms a round
+    // at scale 4, as much as refining a batch).
     auto take = [&](std::vector<std::uint32_t>& pixels, double tau) {
-      std::sort(pixels.begin(), pixels.end(), [&](std::uint32_t a, std::uint32_t b) {
-        return fb[a].refinable != fb[b].refinable ? fb[a].refinable > fb[b].refinable : a < b;
-      });
       for (std::size_t at = 0; at < pixels.size(); at += batch_size) {
         t0 = Clock::now();
         batch.assign(pixels.begin() + static_cast<std::ptrdiff_t>(at),
                      pixels.begin() + static_cast<std::ptrdiff_t>(std::min(pixels.size(), at + batch_size)));
-        std::sort(batch.begin(), batch.end());  // memory order for the refinement
         list.clear();
         for (std::uint32_t p : batch) {
           const int x = static_cast<int>(p % static_cast<std::uint32_t>(w)), y = static_cast<int>(p / static_cast<std::uint32_t>(w));
@@ -411,9 +431,9 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
     }
     double tau = 0.0;
     for (std::uint32_t p : covered) tau = std::max(tau, fb[p].refinable);
-    constexpr double tau_min = 1e-6;  // then every segment with e > 0
+    constexpr double tau_min = 1e-4;  // then every segment with e > 0 (the termination's order)
     while (tau > 0.0) {
-      tau = tau < tau_min ? 0.0 : tau / 2.0;
+      tau = tau < tau_min ? 0.0 : tau / 4.0;
       selected.clear();
       for (std::uint32_t p : covered)
         if (fb[p].largest > 0.0 && fb[p].refinable >= tau) selected.push_back(p);

@@ -129,7 +129,7 @@ double pixel_estimate(const Renderer& renderer, int x, int y, std::vector<Render
 // (the structure's own, exact). The pixel's bound is the smaller of the
 // two, plus the slack; its refinable part, the smaller without the slack,
 // is what the schedule ranks by. For a threshold tau the front goes to
-// where the structure's transmittance falls below tau / 2
+// where the structure's transmittance falls below tau / 4
 // (Renderer::key_below), a segment at least; with tau = 0, to the ray's
 // end if any segment is not proved homogeneous.
 struct FrontBound {

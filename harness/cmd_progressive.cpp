@@ -95,6 +95,13 @@ double time_to(const engine::ProgressiveResult& r, double e) {
   return std::numeric_limits<double>::quiet_NaN();
 }
 
+// Volume samples taken by the first point at or below `e`; NaN if never.
+double samples_to(const engine::ProgressiveResult& r, double e) {
+  for (const auto& p : r.log)
+    if (p.rmse <= e) return double(p.samples);
+  return std::numeric_limits<double>::quiet_NaN();
+}
+
 std::string fmt(double v, int digits = 4) { return std::isfinite(v) ? format_number(v, digits) : std::string("never"); }
 
 }  // namespace
@@ -119,7 +126,7 @@ int cmd_progressive(Args& args) {
         "target E (rmse against the exact level-0 image). exact re-renders each level from scratch.\n"
         "--schedule segments (default): vp and sb take each ray's front to level 0, segment by\n"
         "segment, the pixels with the largest error bound first (octree value ranges through the\n"
-        "transfer function and the transmittance left behind the front), in rounds of a halving\n"
+        "transfer function and the transmittance left behind the front), in rounds of a falling\n"
         "threshold, leaving coarse what the bound proves homogeneous; the rmse bound is logged with\n"
         "each point. --schedule pixels: passes that take every pixel one level finer, the region of\n"
         "interest first, then by an error estimate (octree value range times the share of the pixel\n"
@@ -337,6 +344,17 @@ int cmd_progressive(Args& args) {
     }
     md << (full.size() == rs.size() ? fmt(median(full)) : std::string("not reached")) << " | " << fmt(median(fin))
        << " | " << rs.front()->result.stopped_by << " |\n";
+  }
+  // Samples against one level-0 render (the reference's, untimed).
+  md << "\nVolume samples taken until the rmse is at or below 0.01 (median), against one exact level-0 render of "
+     << rc.samples << " samples:\n\n| method | samples to rmse <= 0.01 | over one level-0 render |\n|---|---|---|\n";
+  for (engine::Method m : methods) {
+    if (!by.count(m)) continue;
+    std::vector<double> s;
+    for (const Run* r : by[m]) s.push_back(samples_to(r->result, 0.01));
+    const bool all = std::all_of(s.begin(), s.end(), [](double x) { return std::isfinite(x); });
+    md << "| " << engine::method_name(m) << " | " << (all ? format_number(median(s), 7) : std::string("never")) << " | "
+       << (all ? fmt(median(s) / double(rc.samples), 3) : std::string("")) << " |\n";
   }
   if (by.count(engine::Method::vp) && by.size() > 1) {
     md << "\nRatios of median time to each error level, other method over vp (above 1: vp is sooner):\n\n| method | ";
