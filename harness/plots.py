@@ -257,6 +257,10 @@ def progressive(d):
                         color=COLOURS.get(m, "gray"), lw=1.4, label=f"{m}, region of interest")
             if k == 0:
                 ax.plot([e[0] for e in ends], [e[1] for e in ends], "o", ms=4, color=COLOURS.get(m, "gray"))
+            bounded = [(x, float(p["bound"])) for x, p in zip(xs, pts) if p.get("bound")]
+            if k == 0 and bounded:
+                ax.step([b[0] for b in bounded], [min(b[1], 1.0) for b in bounded], where="post", ls=":",
+                        color=COLOURS.get(m, "gray"), lw=1.2, label=f"{m}, rmse bound")
         ax.set_yscale("log")
         ax.set_xlabel("work time (s)")
         ax.set_ylabel(f"rmse against exact level 0 (floored at {floor:g})")
