@@ -54,6 +54,12 @@ std::vector<Leaf> classify_leaves(const Scene& scene, int level) {
         l.lo = t->sampled_min(n);
         l.hi = t->sampled_max(n);
         l.unknown = t->non_finite(n);
+        if (t->transparent(n)) {  // the octree's classification: opacity 0 over the range
+          l.constant = true;
+          l.a_lo = l.a_hi = 0.0;
+          l.c_lo = l.c_hi = glm::dvec3(0.0);
+          continue;
+        }
         datasets::TransferFunction::Range r;
         if (l.unknown)
           r = tf.range(std::numeric_limits<float>::quiet_NaN(), std::numeric_limits<float>::quiet_NaN());
