@@ -52,16 +52,20 @@ expect_stdout() {
 # error class (2: bad input, a file, a flag, a protocol field or a resource
 # refused before allocating; set expect_rc=1 for a failure while running)
 # and exactly one line on stderr containing MUST_NAME (if not empty), and the
-# working directory is unchanged afterwards (no output, no temporary file).
+# working directory is unchanged afterwards: every file and folder under it,
+# with its size and modification time, the same (no output, no temporary
+# file, no file overwritten, nothing written in a subfolder).
 # VPLANE_BAD_INPUT_LOG=FILE appends "name, exit, error line" for each case.
+# Folders by name (a temporary file made and removed changes a folder's time), files with size and time.
+tree_state() { find . \( -type f -printf '%p %s %T@\n' \) -o -printf '%p\n' | LC_ALL=C sort; }
 bad() {
   local name=$1 must=$2
   shift 2
   local before after
-  before=$(ls -A | sort)
+  before=$(tree_state)
   "$vplane" "$@" >"$out" 2>"$err"
   local rc=$?
-  after=$(ls -A | sort)
+  after=$(tree_state)
   [ -n "${VPLANE_SHOW_ERRORS:-}" ] && echo "  $name: $(cat "$err")"
   local lines
   lines=$(wc -l <"$err")
@@ -86,7 +90,7 @@ bad() {
     ok=0
   fi
   if [ "$before" != "$after" ]; then
-    fail "$name: left files behind: $(comm -13 <(echo "$before") <(echo "$after") | tr '\n' ' ')"
+    fail "$name: changed the working directory: $(diff <(echo "$before") <(echo "$after") | grep '^[<>]' | head -4 | tr '\n' ' ')"
     ok=0
   fi
   [ $ok -eq 1 ] && passed=$((passed + 1))

@@ -218,6 +218,48 @@ TEST(Progressive, RegionOfInterestFirstThenLargestEstimates) {
   EXPECT_GT(positive, 100u);
 }
 
+// The estimate computed by hand on a ramp along z (v = 10 z, one class of
+// constant opacity 0.05): the sample buffer's weights are O (1 - O)^j with
+// O = 1 - 0.95^4 at level 2, each sample's leaf spans 8 voxels and its
+// samples read one more on each side (a sampled range of 90, 80 at the
+// faces), and what the ray leaves vacant counts with the first leaf's range.
+TEST(Progressive, PixelEstimateByHand) {
+  auto v = std::make_shared<datasets::Volume>(datasets::Dims{8, 8, 40}, 0.0f);
+  for (std::int64_t z = 0; z < 40; ++z)
+    for (std::int64_t y = 0; y < 8; ++y)
+      for (std::int64_t x = 0; x < 8; ++x) v->at(x, y, z) = 10.0f * float(z);
+  const auto tf = tf_from(R"({"unit_distance": 1, "classes": [
+    {"name": "ramp", "range": [-1, 1000], "color": [1, 1, 1], "opacity": [[-1, 0.05], [1000, 0.05]]}]})");
+  engine::SceneOptions o;
+  o.termination = 0.0;
+  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2, tf);
+  auto r = engine::make_renderer(engine::Method::sb, *sc, at(2), plane(4));
+  engine::Counters c;
+  r->render(c);
+  const double opacity = double(static_cast<float>(1.0 - std::pow(0.95, 4.0)));
+  double want = 0.0, t = 1.0;
+  int n = 0;
+  for (std::uint32_t key = 0; key < 40; key += 4, ++n) {
+    const glm::dvec3 p = sc->sample_point(3, 3, key, 2);
+    const auto leaf = static_cast<int>(std::floor(p.z - 0.5)) / 8;
+    // The leaf's voxels and a one-voxel apron on each side (what a sample
+    // and its gradient read), inside the volume.
+    const int lo = std::max(8 * leaf - 1, 0), hi = std::min(8 * leaf + 8, 39);
+    want += t * opacity * 10.0 * (hi - lo);
+    t *= 1.0 - opacity;
+  }
+  ASSERT_EQ(n, 10);
+  want += t * 80.0;  // vacant, times the first leaf's range (voxels 0 to 8)
+  want *= 4 - 1;     // (2^L - 1)
+  std::vector<engine::Renderer::Contribution> cs;
+  EXPECT_NEAR(engine::pixel_estimate(*r, 3, 3, cs), want, 1e-4 * want);
+  ASSERT_EQ(cs.size(), 10u);
+
+  // At level 0 nothing is left to gain.
+  r->refine_pixels(std::vector<std::uint32_t>{3 * 8 + 3}, 0, c);
+  EXPECT_EQ(engine::pixel_estimate(*r, 3, 3, cs), 0.0);
+}
+
 TEST(Progressive, StopsAtTheBudgetAndAtTheTarget) {
   auto v = shells(44);
   engine::SceneOptions o;

@@ -5,7 +5,8 @@
 // negatives, on every layout, policy and path. After every step the plane's
 // invariants hold (validate()), every pixel is finite and in [0, 1], and
 // under the carry policy every pixel is within its rounding bound of the
-// exact composite of the samples it holds.
+// exact composite of the samples it holds. A call the plane refuses leaves
+// it equal to a clone taken before: every record, cell count and pixel.
 #include <algorithm>
 #include <cmath>
 #include <cstdint>
@@ -77,6 +78,22 @@ void check(const VirtualPlane& p) {
     }
 }
 
+// Every record (all fields), filled count and pixel of a and b the same.
+bool same(const VirtualPlane& a, const VirtualPlane& b) {
+  const PlaneConfig& c = a.config();
+  for (int y = 0; y < c.height; ++y)
+    for (int x = 0; x < c.width; ++x) {
+      const auto ra = a.samples(x, y), rb = b.samples(x, y);
+      if (ra.size() != rb.size() || a.filled(x, y) != b.filled(x, y) || a.pixel(x, y) != b.pixel(x, y)) return false;
+      for (std::size_t j = 0; j < ra.size(); ++j)
+        if (ra[j].id != rb[j].id || !(ra[j].opacity == rb[j].opacity) || ra[j].count != rb[j].count ||
+            ra[j].slot != rb[j].slot || ra[j].class_id != rb[j].class_id || ra[j].rgb[0] != rb[j].rgb[0] ||
+            ra[j].rgb[1] != rb[j].rgb[1] || ra[j].rgb[2] != rb[j].rgb[2])
+          return false;
+    }
+  return true;
+}
+
 }  // namespace
 
 extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size) {
@@ -98,6 +115,7 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     std::uint32_t& nx = next[static_cast<std::size_t>(y * cfg.width + x)];
     const auto recs = plane.samples(x, y);
     const std::uint32_t some = recs.empty() ? in.u32() : recs[in.u8() % recs.size()].id;
+    const VirtualPlane before = plane.clone();
     try {
       switch (in.u8() % 11) {
         case 0: {  // fill: several samples behind the last one
@@ -164,7 +182,8 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
         case 10: plane.drop_behind_full(x, y); break;
       }
     } catch (const std::invalid_argument&) {
-      // Refused: the plane must be as it was (checked below like any step).
+      // Refused: the plane must be as it was.
+      if (!same(plane, before)) __builtin_trap();
     }
     for (const SampleRecord& r : plane.samples(x, y)) nx = std::max(nx, r.id);
     check(plane);

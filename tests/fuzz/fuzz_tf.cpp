@@ -1,8 +1,11 @@
 // Fuzz target: the transfer-function JSON parser. A text it accepts must
-// give a function whose lookups are finite and whose JSON round-trips.
+// give a function whose lookups are finite, whose JSON round-trips to the
+// same lookups bit for bit (at every class end, ramp point and between), and
+// whose range() over [v, v] holds lookup(v).
 #include <cmath>
 #include <cstdint>
 #include <string>
+#include <vector>
 
 #include "datasets/error.h"
 #include "datasets/transfer_function.h"
@@ -18,6 +21,19 @@ extern "C" int LLVMFuzzerTestOneInput(const std::uint8_t* data, std::size_t size
     }
     const auto again = vplane::datasets::TransferFunction::parse(tf.to_json(), "round trip");
     if (again.class_count() != tf.class_count()) __builtin_trap();
+    std::vector<float> probes{-1000.0f, 0.0f, 100.0f};
+    for (int c = 0; c < tf.class_count(); ++c) {
+      const auto& k = tf.at(c);
+      for (float v : {k.lo, k.hi, 0.5f * (k.lo + k.hi), std::nextafter(k.hi, -INFINITY)}) probes.push_back(v);
+      for (const auto& p : k.opacity) probes.push_back(p.x), probes.push_back(std::nextafter(p.x, INFINITY));
+    }
+    for (float v : probes) {
+      if (!std::isfinite(v)) continue;
+      const auto a = tf.lookup(v), b = again.lookup(v);
+      if (a.class_id != b.class_id || !(a.opacity == b.opacity) || a.colour != b.colour) __builtin_trap();
+      const auto r = tf.range(v, v);
+      if (!(r.opacity_lo <= a.opacity && a.opacity <= r.opacity_hi)) __builtin_trap();
+    }
   } catch (const vplane::datasets::InputError&) {
   }
   return 0;
