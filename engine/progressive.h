@@ -161,7 +161,9 @@ class FrontBounder {
   int level_;
   std::vector<Leaf> fine_, coarse_;  // level 0 and level_, by leaf index
 };
-// One bound, with a bounder made for it.
+// One bound, with a bounder made for it: it classifies every leaf of two
+// levels, so it is for one-off queries (tests); a schedule keeps one
+// FrontBounder for all its pixels.
 FrontBound front_bound(const Renderer& renderer, int x, int y, double tau, bool skip_homogeneous = true);
 
 }  // namespace vplane::engine
