@@ -824,6 +824,165 @@ TEST(VirtualPlane, ValidateNamesEachBrokenInvariant) {
 // TV / 2N (checked against the total variation summed here). Rays of random
 // colours (large TV) and of smooth colours (TV near C, where the bound is
 // C / 2N and bites).
+// The paper's policy against a model written from its text, not from the
+// plane: a sample of fraction f of c candidate cells takes floor(c f);
+// filling, each sample takes its share of the vacant cells; a reduction of A
+// from O to O' keeps floor(n_A O' / O) and the freed cells flow through the
+// samples behind, each taking its share of what still flows, the rest
+// vacant; an intensification takes q = (O' - O) / (1 - O) of every later
+// sample's cells and of the vacant ones; a refinement brings A to the fine
+// samples' composite opacity that way, then B_i takes
+// f_i = o_i / (1 - prod_{j >= i} (1 - o_j)) of A's cells still to give
+// (the last takes the rest). Seeded random sequences on both layouts and
+// paths, K = 4 and 8: every count, every filled total and every pixel
+// equal after every step.
+namespace paper_model {
+struct Rec {
+  std::uint32_t id;
+  float o;
+  int count;
+  glm::dvec3 rgb;  // as the plane keeps it: 8 bits a channel
+};
+int share(int c, double f) {
+  if (!(f > 0.0) || c <= 0) return 0;
+  if (f >= 1.0) return c;
+  return std::min(c, static_cast<int>(std::floor(c * f + 1e-9)));
+}
+struct Pixel {
+  int n;
+  std::vector<Rec> r;
+  int filled() const {
+    int f = 0;
+    for (const Rec& q : r) f += q.count;
+    return f;
+  }
+  void fill(const Sample& s) {
+    const float o = static_cast<float>(s.opacity);
+    r.push_back({s.id, o, share(n - filled(), o),
+                 glm::dvec3(std::lround(s.colour.r * 255.0), std::lround(s.colour.g * 255.0), std::lround(s.colour.b * 255.0))});
+  }
+  void reduce(std::size_t a, float o) {
+    const double was = r[a].o;
+    r[a].o = o;
+    const int have = r[a].count;
+    if (have == 0) return;
+    const int keep = was > 0.0 ? share(have, double(o) / was) : 0;
+    int pool = have - keep;
+    r[a].count = keep;
+    for (std::size_t j = a + 1; j < r.size() && pool > 0; ++j) {
+      const int t = share(pool, r[j].o);
+      r[j].count += t;
+      pool -= t;
+    }
+  }
+  void intensify(std::size_t a, float o) {
+    const double was = r[a].o;
+    r[a].o = o;
+    const double q = was >= 1.0 || !(o > was) ? 0.0 : std::clamp((double(o) - was) / (1.0 - was), 0.0, 1.0);
+    int got = share(n - filled(), q);
+    for (std::size_t j = a + 1; j < r.size(); ++j) {
+      const int t = share(r[j].count, q);
+      r[j].count -= t;
+      got += t;
+    }
+    r[a].count += got;
+  }
+  void set(std::size_t a, float o) {
+    if (o < r[a].o) reduce(a, o);
+    else if (o > r[a].o) intensify(a, o);
+  }
+  void refine(std::size_t a, const std::vector<Sample>& fine) {
+    std::vector<double> ob;
+    double t = 1.0;
+    for (const Sample& s : fine) {
+      ob.push_back(static_cast<float>(s.opacity));
+      t *= 1.0 - ob.back();
+    }
+    set(a, static_cast<float>(1.0 - t));
+    int m = r[a].count;
+    std::vector<Rec> b;
+    for (std::size_t i = 0; i < fine.size(); ++i) {
+      double suffix = 1.0;
+      for (std::size_t j = i; j < fine.size(); ++j) suffix *= 1.0 - ob[j];
+      const int take = i + 1 == fine.size() ? m : share(m, ob[i] / (1.0 - suffix));
+      m -= take;
+      const Sample& s = fine[i];
+      b.push_back({s.id, static_cast<float>(s.opacity), take,
+                   glm::dvec3(std::lround(s.colour.r * 255.0), std::lround(s.colour.g * 255.0), std::lround(s.colour.b * 255.0))});
+    }
+    r.erase(r.begin() + static_cast<std::ptrdiff_t>(a));
+    r.insert(r.begin() + static_cast<std::ptrdiff_t>(a), b.begin(), b.end());
+  }
+};
+}  // namespace paper_model
+
+TEST(VirtualPlane, PaperPolicyCountsAreThePapersFormulas) {
+  std::uniform_real_distribution<double> u(0.02, 0.7);
+  for (Layout layout : {Layout::faithful, Layout::compact})
+    for (PathKind path : {PathKind::scan, PathKind::bayer})
+      for (int k : {4, 8}) {
+        SCOPED_TRACE(std::string(layout_name(layout)) + " " + std::string(path_kind_name(path)) + " K" + std::to_string(k));
+        std::mt19937_64 rng(900 + k);
+        VirtualPlane plane(PlaneConfig{1, 1, k, layout, Policy::paper, path});
+        paper_model::Pixel model{k * k, {}};
+        std::vector<Sample> ray;
+        for (int i = 0; i < 12; ++i) {
+          Sample s{glm::vec3(u(rng), u(rng), u(rng)), u(rng), static_cast<std::uint8_t>(i % 4), static_cast<std::uint32_t>(64 * (i + 1))};
+          ray.push_back(s);
+          model.fill(s);
+        }
+        plane.fill(0, 0, ray);
+        for (int step = 0; step <= 60; ++step) {
+          const auto recs = plane.samples(0, 0);
+          ASSERT_EQ(recs.size(), model.r.size()) << "step " << step;
+          glm::dvec3 sum(0.0);
+          for (std::size_t j = 0; j < recs.size(); ++j) {
+            ASSERT_EQ(recs[j].id, model.r[j].id) << "step " << step;
+            ASSERT_EQ(int(recs[j].count), model.r[j].count) << "step " << step << " record " << j;
+            sum += double(model.r[j].count) * model.r[j].rgb;
+          }
+          ASSERT_EQ(plane.filled(0, 0), model.filled());
+          const glm::vec4 px = plane.pixel(0, 0);
+          const double n = double(k * k);
+          for (int ch = 0; ch < 3; ++ch) ASSERT_NEAR(px[ch], sum[ch] / (255.0 * n), 1e-6);
+          ASSERT_NEAR(px.a, model.filled() / n, 1e-6);
+          ASSERT_EQ(plane.validate(), "");
+          if (step == 60) break;
+          const unsigned op = static_cast<unsigned>(rng() % 3);
+          // Refinements in front, where the cells are; edits there half the time.
+          const bool front = op == 2 || rng() % 2;
+          const std::size_t a = front ? rng() % std::min<std::size_t>(4, recs.size()) : rng() % recs.size();
+          const std::uint32_t id = recs[a].id;
+          switch (op) {
+            case 0: {
+              const float o = static_cast<float>(model.r[a].o * u(rng));
+              plane.reduce(0, 0, id, o);
+              model.reduce(a, o);
+              break;
+            }
+            case 1: {
+              const float o = static_cast<float>(model.r[a].o + (1.0 - model.r[a].o) * u(rng));
+              plane.intensify(0, 0, id, o);
+              model.intensify(a, o);
+              break;
+            }
+            default: {  // up to 3 fine samples between the neighbours
+              const std::uint32_t lo = a > 0 ? recs[a - 1].id + 1 : 0;
+              const std::uint32_t hi = a + 1 < recs.size() ? recs[a + 1].id : id + 64;
+              if (hi - lo < 3) break;
+              std::vector<Sample> fine;
+              for (std::uint32_t f = lo + static_cast<std::uint32_t>(rng() % 2); f < hi && fine.size() < 3; f += 1 + static_cast<std::uint32_t>(rng() % 3))
+                fine.push_back(Sample{glm::vec3(u(rng), u(rng), u(rng)), u(rng), 1, f});
+              const Replacement rep{id, fine};
+              plane.refine(0, 0, std::span<const Replacement>(&rep, 1));
+              model.refine(a, fine);
+              break;
+            }
+          }
+        }
+      }
+}
+
 TEST(CarryBound, TheErrorIsTheAbelSumOfTheCountsRounding) {
   std::mt19937_64 rng(43);
   std::uniform_real_distribution<float> u(0.0f, 1.0f);
