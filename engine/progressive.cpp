@@ -20,6 +20,10 @@ using Clock = std::chrono::steady_clock;
 double seconds(Clock::duration d) { return std::chrono::duration<double>(d).count(); }
 
 bool same(const octree::NodeRef& a, const octree::NodeRef& b) { return a.x == b.x && a.y == b.y && a.z == b.z; }
+// A leaf's place in a table of a level's leaves, x fastest.
+std::size_t leaf_index(const datasets::Dims& d, const octree::NodeRef& n) {
+  return static_cast<std::size_t>((n.z * d.y + n.y) * d.x + n.x);
+}
 
 // Shaded colours of a colour range: Blinn-Phong with n.l in [0, 1]
 // (Scene::sample), clamped to [0, 1].
@@ -50,7 +54,7 @@ std::vector<Leaf> classify_leaves(const Scene& scene, int level) {
     for (std::int64_t y = 0; y < d.y; ++y)
       for (std::int64_t x = 0; x < d.x; ++x) {
         const octree::NodeRef n{0, x, y, z};
-        Leaf& l = out[static_cast<std::size_t>((z * d.y + y) * d.x + x)];
+        Leaf& l = out[leaf_index(d, n)];
         l.lo = t->sampled_min(n);
         l.hi = t->sampled_max(n);
         l.unknown = t->non_finite(n);
@@ -104,9 +108,7 @@ struct Reach {
 void reach(const octree::Octree& t, const std::vector<Leaf>& leaves, const Ray& ray, double step, std::uint32_t i0,
            std::uint32_t i1, const octree::NodeRef& n0, const octree::NodeRef& n1, Reach& r) {
   const datasets::Dims d = t.nodes(0);
-  auto at = [&](const octree::NodeRef& n) -> const Leaf& {
-    return leaves[static_cast<std::size_t>((n.z * d.y + n.y) * d.x + n.x)];
-  };
+  auto at = [&](const octree::NodeRef& n) -> const Leaf& { return leaves[leaf_index(d, n)]; };
   if (same(n0, n1)) {
     r.add(at(n0));
     return;
@@ -124,23 +126,20 @@ void reach(const octree::Octree& t, const std::vector<Leaf>& leaves, const Ray& 
 
 }  // namespace
 
-std::string_view schedule_name(Schedule s) { return s == Schedule::segments ? "segments" : "pixels"; }
-
 FrontBounder::FrontBounder(const Scene& scene, int level)
     : scene_(scene), level_(level), fine_(classify_leaves(scene, 0)), coarse_(level == 0 ? std::vector<Leaf>{} : classify_leaves(scene, level)) {}
 
-FrontBound front_bound(const Renderer& renderer, int x, int y, double tau, bool skip_homogeneous) {
+FrontBound front_bound(const Renderer& renderer, int x, int y, bool skip_homogeneous) {
   const FrontBounder b(renderer.scene(), renderer.scene().pixel_level(renderer.state(), x, y));
-  return b.bound(renderer, x, y, tau, skip_homogeneous);
+  return b.bound(renderer, x, y, skip_homogeneous);
 }
 
-FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, double tau, bool skip_homogeneous) const {
+FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, bool skip_homogeneous) const {
   FrontBound fb;
   const Scene& scene = scene_;
   const SceneState& st = renderer.state();
   const Ray ray = scene.camera().ray(x, y);
   const std::uint32_t front = scene.fine_until(st, x, y);
-  fb.until = front;
   if (!ray.hits()) return fb;  // both images are empty there
   // Both images stop their rays early; the renderer rounds.
   const double slack = 2.0 * scene.options().termination + renderer.rounding_bound(x, y);
@@ -176,14 +175,15 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, double ta
       behind = true;
       break;
     }
+    const double tc = (double(k) + 0.5 * f) * step;  // the coarse sample
     {
-      const double first_t = std::max(ray.t0, (double(k) + 0.5) * step), tc0 = (double(k) + 0.5 * f) * step;
+      const double first_t = std::max(ray.t0, (double(k) + 0.5) * step);
       if (first_t >= sf.b) sf = cur_f.next(first_t);
-      if (tc0 >= sc.b) sc = cur_c.next(tc0);
+      if (tc >= sc.b) sc = cur_c.next(tc);
       // Both next visible spans start past this segment's samples: jump to
       // the segment holding the nearer start.
       const double last_t = (double(k + f) - 0.5) * step;
-      if (sf.a > last_t && sc.a > tc0) {
+      if (sf.a > last_t && sc.a > tc) {
         const double a = std::min(sf.a, sc.a);
         if (!std::isfinite(a) || a >= ray.t1) break;
         const auto to = static_cast<std::uint32_t>(std::floor(a / step)) / f * f;
@@ -203,11 +203,10 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, double ta
     if (n_in > 0)
       reach(*fine, fine_, ray, step, i0, i1, fine->leaf_at(ray.origin + ray.dir * ((double(i0) + 0.5) * step)),
             fine->leaf_at(ray.origin + ray.dir * ((double(i1) + 0.5) * step)), rf);
-    const double tc = (double(k) + 0.5 * f) * step;
     const bool coarse_in = tc >= ray.t0 && tc < ray.t1;
     if (coarse_in) {
       const octree::NodeRef n = coarse->leaf_at(ray.origin + ray.dir * tc);
-      rc.add(coarse_[static_cast<std::size_t>((n.z * dc_.y + n.y) * dc_.x + n.x)]);
+      rc.add(coarse_[leaf_index(dc_, n)]);
     }
     // Opacities: each fine sample's, then the segment's composite of n_in.
     double af_lo = rf.any ? rf.a_lo : 0.0, af_hi = rf.any ? rf.a_hi : 0.0;
@@ -245,7 +244,6 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, double ta
   if (behind) sum += 2.0 * t, fb.largest = std::max(fb.largest, 2.0 * t);
   fb.refinable = std::min({sum, t_front, 1.0});
   fb.bound = fb.refinable + slack;
-  fb.until = until(renderer, x, y, fb, tau);
   return fb;
 }
 
@@ -371,19 +369,19 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
       for (int x = 0; x < w; ++x)
         if (scene.covers(x, y)) covered.push_back(static_cast<std::uint32_t>(y * w + x));
     double sum_sq = 0.0;
-    auto bound = [&](std::span<const std::uint32_t> pixels, double tau) {
+    auto bound = [&](std::span<const std::uint32_t> pixels) {
       for (std::uint32_t p : pixels) sum_sq -= fb[p].bound * fb[p].bound;
       tbb::parallel_for(tbb::blocked_range<std::size_t>(0, pixels.size(), 64), [&](const tbb::blocked_range<std::size_t>& r) {
         for (std::size_t i = r.begin(); i < r.end(); ++i) {
           const std::uint32_t p = pixels[i];
           fb[p] = bounder.bound(renderer, static_cast<int>(p % static_cast<std::uint32_t>(w)),
-                                static_cast<int>(p / static_cast<std::uint32_t>(w)), tau, options.skip_homogeneous);
+                                static_cast<int>(p / static_cast<std::uint32_t>(w)), options.skip_homogeneous);
         }
       });
       for (std::uint32_t p : pixels) sum_sq += fb[p].bound * fb[p].bound;
       bound_now = std::sqrt(std::max(0.0, sum_sq) / double(n));
     };
-    bound(covered, std::numeric_limits<double>::infinity());
+    bound(covered);
     std::uint64_t homogeneous = 0;
     for (std::uint32_t p : covered) homogeneous += fb[p].homogeneous;
     res.homogeneous = homogeneous;
@@ -417,7 +415,7 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
         renderer.refine_fronts(list, res.counters);
         const Clock::duration ref = Clock::now() - t0;
         t0 = Clock::now();
-        bound(batch, tau);
+        bound(batch);
         const Clock::duration sel2 = Clock::now() - t0;
         work += sel + ref + sel2;
         res.estimate_s += seconds(sel + sel2);

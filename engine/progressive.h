@@ -40,7 +40,6 @@ namespace vplane::engine {
 // error estimate; `segments` takes each ray's front to level 0 segment by
 // segment where the error bound (front_bound) says the image needs it.
 enum class Schedule : std::uint8_t { pixels, segments };
-std::string_view schedule_name(Schedule);
 
 struct ProgressiveOptions {
   double budget_s = std::numeric_limits<double>::infinity();  // work time, s
@@ -131,12 +130,11 @@ double pixel_estimate(const Renderer& renderer, int x, int y, std::vector<Render
 // is what the schedule ranks by. For a threshold tau the front goes to
 // where the structure's transmittance falls below tau / 4
 // (Renderer::key_below), a segment at least; with tau = 0, to the ray's
-// end if any segment is not proved homogeneous.
+// end if any segment is not proved homogeneous (FrontBounder::until).
 struct FrontBound {
   double bound = 0.0;         // on the pixel's error, every channel
   double refinable = 0.0;     // the part refinement can remove
   double largest = 0.0;       // the largest e of a segment
-  std::uint32_t until = 0;    // the front for the given tau
   std::uint32_t homogeneous = 0;  // segments proved homogeneous
 };
 class FrontBounder {
@@ -145,8 +143,8 @@ class FrontBounder {
   // pixels at `level` (the state's base).
   FrontBounder(const Scene& scene, int level);
   // The bound of pixel (x, y) of `renderer` (a renderer of the same scene
-  // whose pixel is at the bounder's level): tau picks `until`.
-  FrontBound bound(const Renderer& renderer, int x, int y, double tau, bool skip_homogeneous = true) const;
+  // whose pixel is at the bounder's level).
+  FrontBound bound(const Renderer& renderer, int x, int y, bool skip_homogeneous = true) const;
   // The front for threshold tau of a pixel whose bound is fb (no walk).
   std::uint32_t until(const Renderer& renderer, int x, int y, const FrontBound& fb, double tau) const;
   struct Leaf {
@@ -164,6 +162,6 @@ class FrontBounder {
 // One bound, with a bounder made for it: it classifies every leaf of two
 // levels, so it is for one-off queries (tests); a schedule keeps one
 // FrontBounder for all its pixels.
-FrontBound front_bound(const Renderer& renderer, int x, int y, double tau, bool skip_homogeneous = true);
+FrontBound front_bound(const Renderer& renderer, int x, int y, bool skip_homogeneous = true);
 
 }  // namespace vplane::engine

@@ -155,7 +155,7 @@ class Renderer {
   template <class F>
   void refine_listed(std::span<const std::uint32_t> pixels, int level, Counters& counters, F&& f);
   // Checks `list` and moves the fronts in the state; returns the pixels
-  // whose front moved (each once) and the state before.
+  // whose front moved, each once, in index order.
   std::vector<std::uint32_t> advance_fronts(std::span<const FrontRefinement> list);
   template <class F>
   void refine_listed_fronts(std::span<const FrontRefinement> list, Counters& counters, F&& f);

@@ -430,7 +430,7 @@ TEST(ProgressiveSegments, TheBoundIsNeverBelowTheMeasuredError) {
         double sq = 0.0;
         for (int y = 0; y < sc->height(); ++y)
           for (int x = 0; x < sc->width(); ++x) {
-            const double b = engine::front_bound(rr, x, y, 1.0).bound;
+            const double b = engine::front_bound(rr, x, y).bound;
             const std::size_t i = static_cast<std::size_t>(y) * sc->width() + x;
             for (int ch = 0; ch < 4; ++ch) {
               const double e = std::abs(double(img[i][ch]) - truth[i][ch]);
@@ -468,7 +468,7 @@ TEST(ProgressiveSegments, HomogeneousSegmentsAreNeverRefined) {
   EXPECT_GT(res.homogeneous, 0u);
   for (int y = 0; y < sc->height(); ++y)
     for (int x = 0; x < sc->width(); ++x) {
-      const engine::FrontBound b = engine::front_bound(*r, x, y, 0.0);
+      const engine::FrontBound b = engine::front_bound(*r, x, y);
       EXPECT_EQ(b.largest, 0.0) << x << "," << y;
       EXPECT_GT(b.homogeneous, 0u);
     }
