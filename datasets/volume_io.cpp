@@ -1060,7 +1060,21 @@ struct TeemNrrd {
   }
 };
 
+// A NRRD file (and a detached .nhdr header) starts with "NRRD000" and the
+// format's version digit. Anything else is refused before teem sees it:
+// teem would try its other formats (PNM, VTK, plain text tables), and its
+// text-table reader leaks its buffers on some bad inputs.
+void check_nrrd_magic(const std::string& path) {
+  std::ifstream in(path, std::ios::binary);
+  char magic[8] = {};
+  in.read(magic, sizeof magic);
+  const bool ok = in.gcount() == 8 && std::string_view(magic, 7) == "NRRD000" &&
+                  magic[7] >= '1' && magic[7] <= '9';
+  if (!ok) throw InputError(path, "not a NRRD file (it does not start with NRRD000 and a version digit)");
+}
+
 void teem_load(const std::string& path, bool skip_data, TeemNrrd& t) {
+  check_nrrd_magic(path);
   std::lock_guard lock(teem_mutex());
   nrrdStateVerboseIO = 0;  // else teem prints warnings (e.g. data left after the voxels)
   if (!t.nrrd || !t.nio) throw std::bad_alloc();

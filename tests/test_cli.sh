@@ -244,7 +244,7 @@ bad "nrrd missing" missing.nrrd info missing.nrrd
 head -c 300 "$data/small.nrrd" >short.nrrd
 bad "nrrd truncated" "short.nrrd: NRRD: fread got only" info short.nrrd
 printf 'NRRX0004\ntype: short\n' >magic.nrrd
-bad "nrrd bad magic" "magic.nrrd: NRRD: couldn't parse" info magic.nrrd
+bad "nrrd bad magic" "magic.nrrd: not a NRRD file (it does not start with NRRD000 and a version digit)" info magic.nrrd
 nrrd_head() { printf 'NRRD0004\ntype: %s\ndimension: %s\nsizes: %s\n%sencoding: raw\nendian: little\n\n' "$@"; }
 { nrrd_head "long long" 3 "6 5 4" ""; head -c 960 /dev/zero; } >llong.nrrd
 bad "nrrd unsupported type" "llong.nrrd: type 'long long int' is not supported" info llong.nrrd

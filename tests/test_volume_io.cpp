@@ -1078,11 +1078,11 @@ TEST_F(VolumeIo, NrrdBadInput) {
 
   expect_bad("missing.nrrd", {"no such file"});
   write_text("empty.nrrd", "");
-  expect_bad("empty.nrrd", {"NRRD: immediately hit EOF"});
+  expect_bad("empty.nrrd", {"not a NRRD file (it does not start with NRRD000"});
   write_text("magic.nrrd", "NRRX0004\ntype: short\n");
-  expect_bad("magic.nrrd", {"couldn't parse \"NRRX0004\" as magic"});
+  expect_bad("magic.nrrd", {"not a NRRD file (it does not start with NRRD000"});
   write_text("pgm.nrrd", "P5\n2 2\n255\n\x01\x02\x03\x04");
-  expect_bad("pgm.nrrd", {"not a NRRD file (teem reads it as PNM)"});
+  expect_bad("pgm.nrrd", {"not a NRRD file (it does not start with NRRD000"});
   bad_header("field.nrrd", "type: short\n" + dims + "spaceings: 1 1 1", {"\"spaceings\""});
   bad_header("complex.nrrd", "type: complex\n" + dims, {"couldn't parse type \"complex\""});
   bad_header("llong.nrrd", "type: long long\n" + dims, {"type 'long long int' is not supported"});

@@ -8,6 +8,8 @@
 #include <cstddef>
 #include <cstdint>
 #include <cstdio>
+#include <cstring>
+#include <vector>
 #include <fstream>
 #include <iterator>
 #include <string>
@@ -99,6 +101,88 @@ inline void check_read(const vplane::datasets::Volume& v, const vplane::datasets
   for (float f : v.data()) {
     if (!std::isfinite(f)) __builtin_trap();
     if (exact && (f < lo || f > hi || f != std::nearbyint(f))) __builtin_trap();
+  }
+}
+
+// ---- Round trips: a valid volume made from the input, written by the
+// format's own library (nifticlib, teem, OpenVDB), must read back as written.
+
+// The scalar types the readers take, by the name read_*_header reports.
+inline constexpr const char* kTypeNames[] = {"u8", "i8", "u16", "i16", "u32", "i32", "f32", "f64"};
+inline constexpr std::size_t kTypeSizes[] = {1, 1, 2, 2, 4, 4, 4, 8};
+
+// A small volume of one type built from fuzz bytes: dims from the first
+// three, the type from the fourth, spacing from the fifth, each voxel's bits
+// from the bytes after (cyclically). Floats that are not finite or above
+// 1e37 in magnitude become 0, so that the volume, scaled by at most 2 in
+// magnitude, is one the readers must accept (finite as float). `values` holds each voxel as the file stores it, `bytes` the same
+// in native byte order.
+struct Generated {
+  vplane::datasets::Dims dims;
+  int type = 0;
+  glm::dvec3 spacing{1.0};
+  std::vector<double> values;
+  std::vector<unsigned char> bytes;
+  std::string type_name() const { return kTypeNames[type]; }
+};
+
+inline Generated generate(const std::uint8_t* data, std::size_t size) {
+  Generated g;
+  auto at = [&](std::size_t i) -> std::uint8_t { return size ? data[i % size] : 0; };
+  g.dims = {1 + at(0) % 6, 1 + at(1) % 5, 1 + at(2) % 4};
+  g.type = at(3) % 8;
+  // Spacings a float holds exactly (NIfTI-1 stores pixdim as float).
+  const double steps[] = {0.25, 0.5, 0.75, 1.0, 1.25, 2.0, 3.0, 0.125};
+  g.spacing = {steps[at(4) % 8], steps[(at(4) >> 3) % 8], steps[(at(4) >> 5) % 8]};
+  const std::size_t n = static_cast<std::size_t>(g.dims.count());
+  const std::size_t w = kTypeSizes[g.type];
+  g.bytes.resize(n * w);
+  g.values.resize(n);
+  for (std::size_t i = 0; i < n; ++i) {
+    unsigned char b[8];
+    for (std::size_t k = 0; k < w; ++k) b[k] = at(5 + i * w + k);
+    double d = 0;
+    switch (g.type) {
+      case 0: { std::uint8_t v; std::memcpy(&v, b, 1); d = v; break; }
+      case 1: { std::int8_t v; std::memcpy(&v, b, 1); d = v; break; }
+      case 2: { std::uint16_t v; std::memcpy(&v, b, 2); d = v; break; }
+      case 3: { std::int16_t v; std::memcpy(&v, b, 2); d = v; break; }
+      case 4: { std::uint32_t v; std::memcpy(&v, b, 4); d = v; break; }
+      case 5: { std::int32_t v; std::memcpy(&v, b, 4); d = v; break; }
+      case 6: {
+        float v; std::memcpy(&v, b, 4);
+        if (!std::isfinite(v) || std::fabs(v) > 1e37f) { v = 0; std::memset(b, 0, 4); }
+        d = v; break;
+      }
+      case 7: {
+        double v; std::memcpy(&v, b, 8);
+        if (!std::isfinite(v) || std::fabs(v) > 1e37) { v = 0; std::memset(b, 0, 8); }
+        d = v; break;
+      }
+    }
+    std::memcpy(g.bytes.data() + i * w, b, w);
+    g.values[i] = d;
+  }
+  return g;
+}
+
+// Traps unless `v` has g's dims and spacing and every voxel equals the
+// stored value (times slope plus inter when slope is not 0) converted to
+// float once.
+inline void check_round_trip(const vplane::datasets::Volume& v, const Generated& g,
+                             double slope = 0, double inter = 0) {
+  if (v.dims() != g.dims || v.spacing() != g.spacing) {
+    std::fprintf(stderr, "round trip: dims or spacing differ (%s)\n", g.type_name().c_str());
+    __builtin_trap();
+  }
+  for (std::size_t i = 0; i < g.values.size(); ++i) {
+    const double d = slope != 0 ? g.values[i] * slope + inter : g.values[i];
+    const float want = static_cast<float>(d);
+    if (!(v.data()[i] == want)) {
+      std::fprintf(stderr, "round trip: %s voxel %zu read %.9g, written %.17g\n",
+                   g.type_name().c_str(), i, double(v.data()[i]), d);
+      __builtin_trap();
+    }
   }
 }
 

@@ -5,8 +5,8 @@ fuzz_link = ['-fsanitize=fuzzer']
 fuzz_targets = {
   'fuzz_vdb' : {'sources' : files('fuzz_vdb.cpp'), 'deps' : [datasets_dep]},
   'fuzz_raw' : {'sources' : files('fuzz_raw.cpp'), 'deps' : [datasets_dep]},
-  'fuzz_nifti' : {'sources' : files('fuzz_nifti.cpp'), 'deps' : [datasets_dep]},
-  'fuzz_nrrd' : {'sources' : files('fuzz_nrrd.cpp'), 'deps' : [datasets_dep]},
+  'fuzz_nifti' : {'sources' : files('fuzz_nifti.cpp'), 'deps' : [datasets_dep, nifti_dep]},
+  'fuzz_nrrd' : {'sources' : files('fuzz_nrrd.cpp'), 'deps' : [datasets_dep, teem_dep]},
   'fuzz_tf' : {'sources' : files('fuzz_tf.cpp'), 'deps' : [datasets_dep]},
   'fuzz_protocol' : {'sources' : files('fuzz_protocol.cpp', '../../harness/protocol.cpp',
                                        '../../harness/options.cpp', '../../harness/args.cpp',
