@@ -14,6 +14,18 @@
 
 namespace vplane::harness {
 
+namespace {
+
+std::unique_ptr<OIIO::ImageOutput> image_output(const std::string& path) {
+  auto out = OIIO::ImageOutput::create(path);
+  if (!out) throw datasets::InputError(path, "no image format for this file name");
+  return out;
+}
+
+}  // namespace
+
+void check_image_name(const std::string& path) { image_output(path); }
+
 void write_image(const std::string& path, int width, int height, const std::vector<glm::vec4>& rgba) {
   std::vector<float> px(static_cast<std::size_t>(width) * height * 4);
   for (std::size_t i = 0; i < rgba.size() && i * 4 < px.size(); ++i)
@@ -22,8 +34,7 @@ void write_image(const std::string& path, int width, int height, const std::vect
       px[i * 4 + static_cast<std::size_t>(c)] = std::isfinite(v) ? std::clamp(v, 0.0f, 1.0f) : 0.0f;
     }
   // The format comes from the final name; the bytes go to the temporary.
-  auto out = OIIO::ImageOutput::create(path);
-  if (!out) throw datasets::InputError(path, "no image format for this file name");
+  auto out = image_output(path);
   datasets::write_path_atomically(path, [&](const std::string& temp) {
     // Float formats (EXR) get linear float RGBA; the others 8 bits.
     const bool floats = out->supports("channelformats") || std::string(out->format_name()) == "openexr";

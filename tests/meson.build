@@ -35,10 +35,13 @@ foreach name, t : test_modules
     workdir : meson.current_build_dir())
 endforeach
 
-# End-to-end checks of the command-line tool (bad input, outputs, vdb_print).
-test('cli', find_program('test_cli.sh'), args : [vplane_exe.full_path()],
-  suite : 'cli', timeout : 600, depends : vplane_exe, env : test_env,
-  workdir : meson.current_build_dir())
+# End-to-end checks of the command-line tool (bad input, outputs, vdb_print),
+# in three parts that run in parallel (tests/test_cli.sh).
+foreach cli_part : ['files', 'render', 'harness']
+  test('cli-' + cli_part, find_program('test_cli.sh'), args : [vplane_exe.full_path(), cli_part],
+    suite : 'cli', timeout : 600, depends : vplane_exe, env : test_env,
+    workdir : meson.current_build_dir())
+endforeach
 
 # Microbenchmarks (-Dbench=enabled; run with `meson test -C build --benchmark`).
 if bench_dep.found()

@@ -4,7 +4,7 @@
 # matrix of bad inputs, each of which must fail with one stderr line naming
 # the file, without crashing and without leaving any file behind.
 #
-# usage: tests/test_cli.sh PATH/TO/vplane     exit 0: all passed, 1: failures
+# usage: tests/test_cli.sh PATH/TO/vplane [files|render|harness]   exit 0: all passed, 1: failures
 # VPLANE_SHOW_ERRORS=1 also prints the error line of every bad-input case.
 set -u
 
@@ -48,10 +48,21 @@ expect_stdout() {
   fi
 }
 
+# expect_markdown NAME FILE.md: the last command's stdout is the Markdown it
+# wrote to FILE.md, apart from lines naming the files written ("wrote ...").
+expect_markdown() {
+  if [ -s "$2" ] && diff -q <(grep -v '^wrote ' "$out") "$2" >/dev/null; then
+    passed=$((passed + 1))
+  else
+    fail "$1: stdout is not $2: $(diff <(grep -v '^wrote ' "$out") "$2" 2>&1 | head -4 | tr '\n' ' ')"
+  fi
+}
+
 # bad NAME MUST_NAME ARGS...: the command fails with the exit status of its
 # error class (2: bad input, a file, a flag, a protocol field or a resource
 # refused before allocating; set expect_rc=1 for a failure while running)
-# and exactly one line on stderr containing MUST_NAME (if not empty), and the
+# and exactly one line on stderr containing MUST_NAME (if not empty), nothing
+# on stdout, and the
 # working directory is unchanged afterwards: every file and folder under it,
 # with its size and modification time, the same (no output, no temporary
 # file, no file overwritten, nothing written in a subfolder).
@@ -85,6 +96,10 @@ bad() {
     fail "$name: $lines lines on stderr, expected 1: $(head -c 300 "$err")"
     ok=0
   fi
+  if [ -s "$out" ]; then
+    fail "$name: printed on stdout for bad input: $(head -c 200 "$out")"
+    ok=0
+  fi
   if [ -n "$must" ] && ! grep -qF -- "$must" "$err"; then
     fail "$name: stderr does not name '$must': $(head -c 300 "$err")"
     ok=0
@@ -96,6 +111,24 @@ bad() {
   [ $ok -eq 1 ] && passed=$((passed + 1))
 }
 
+# The cases come in three parts that meson runs as separate tests (in
+# parallel, and each within its timeout under the sanitizers): files (help,
+# phantom, info, compress, every reader and its bad input), render (render,
+# splatting, protocol) and harness (table1, memory, error-time, scaling,
+# limits, progressive, termination, peer). A second argument runs one part;
+# without it, all three run in order.
+part=${2:-all}
+case "$part" in all | files | render | harness) ;; *) echo "test_cli.sh: unknown part '$part' (files, render, harness)" >&2; exit 2 ;; esac
+in_part() { [ "$part" = all ] || [ "$part" = "$1" ]; }
+mri_tf="$data/../../datasets/mri.tf.json"
+# The sloth phantom and its x-halved raw copy, which the render and harness
+# parts use; the files part makes them as its own cases.
+need_sloth() {
+  [ -f sloth.vdb ] || "$vplane" phantom --kind sloth --out sloth.vdb >/dev/null || fail "cannot make sloth.vdb"
+  [ -f sloth_x.raw ] || "$vplane" compress --axis x sloth.vdb --out sloth_x.raw >/dev/null || fail "cannot make sloth_x.raw"
+}
+
+if in_part files; then
 # ---- Help ----------------------------------------------------------------------
 for cmd in phantom info compress; do
   ok "$cmd --help" "$cmd" --help && expect_stdout "$cmd --help" "usage: vplane $cmd"
@@ -181,7 +214,6 @@ bad "NaN voxels in compress" nan.raw compress --axis x nan.raw --out nan_x.raw
 # ---- NIfTI and NRRD -------------------------------------------------------------
 # patch FILE OFFSET BYTES: overwrite bytes in place (printf escapes).
 patch() { printf "$3" | dd of="$1" bs=1 seek="$2" conv=notrunc status=none; }
-mri_tf="$data/../../datasets/mri.tf.json"
 ok "info nii" info "$data/small_i16.nii" && expect_stdout "info nii" "dims: 6x5x4" &&
   expect_stdout "info nii format" "format: nifti-1, i16" && expect_stdout "info nii spacing" "spacing: 0.9 0.9 1.5"
 ok "info nii.gz" info "$data/small_u8.nii.gz" --tf "$mri_tf" && expect_stdout "info nii.gz" "dims: 6x5x4" &&
@@ -308,15 +340,25 @@ bad "compress unknown format" bad.png compress --axis z sloth.vdb --out bad.png
 bad "compress missing directory" no/dir/bad.vdb compress --axis z sloth.vdb --out no/dir/bad.vdb
 bad "compress --grid on raw" sheet.raw compress --axis z sheet.raw --out bad.raw --grid density
 
+fi  # files
+
+if in_part render; then
+need_sloth
 # render: a picture out, and its bad input.
 ok "render" render sloth.vdb --method vp --out render.png --error render_err.png
-expect_stdout "render reports the plane's error" "rmse"
+# Three lines: the run, the plane's error against exact (K = 8: above 0, as
+# a plane of 8 x 8 cells is not exact, and below 0.01), and the file.
+if [ "$(wc -l <"$out")" -eq 3 ] && grep -q '^vp: 128x197 pixels (ortho-z 128x197), ' "$out" &&
+  awk '/^error against exact: rmse / { r = $5 + 0; found = 1 } END { exit !(found && r > 0 && r < 0.01) }' "$out" &&
+  [ "$(tail -1 "$out")" = "wrote render.png" ]; then
+  passed=$((passed + 1)); else fail "render: stdout: $(head -c 400 "$out")"; fi
 if [ -s render.png ] && [ -s render_err.png ]; then passed=$((passed + 1)); else fail "render: no image written"; fi
 rm -f render.png render_err.png
 bad "render missing input" missing.vdb render missing.vdb --out bad.png
 bad "render bad --rate" "--rate" render sloth.vdb --rate 65 --out bad.png
 bad "render bad --method" "--method" render sloth.vdb --method magic --out bad.png
 bad "render unknown image format" bad.xyz render sloth.vdb --out bad.xyz
+bad "render unknown --error image format" bad.xyz render sloth.vdb --out ok.png --error bad.xyz
 bad "render missing directory" no/dir/bad.png render sloth.vdb --out no/dir/bad.png
 # The sample buffers keep 8-bit colours: each channel within 0.5/255 of
 # exact (times the pixel's alpha), plus float round-off.
@@ -325,8 +367,18 @@ for m in sb sb-array; do
     if awk '/^error against exact: rmse/ { gsub(",", ""); found = 1; if ($5 + 0 > 0.5 / 255 || $8 + 0 > 0.5 / 255 + 2e-6) bad = 1 }
             END { exit !found || bad }' "$out"; then
       passed=$((passed + 1)); else fail "render $m: not exact up to 8-bit colours: $(head -c 300 "$out")"; fi
-  if /usr/bin/python3 -c "import json,sys; d=json.load(open('r.json')); sys.exit(0 if all(k in d for k in ('seconds','samples','cells_written','bytes','peak_rss')) else 1)"; then
-    passed=$((passed + 1)); else fail "render $m: --stats lacks keys"; fi
+  # --stats has the keys, and its counts are the ones stdout printed.
+  if /usr/bin/python3 - "$out" <<'PY'
+import json, re, sys
+d = json.load(open('r.json'))
+line = open(sys.argv[1]).readline()
+m = re.search(r', (\d+) samples \((\d+) skipped in empty bricks\), (\d+) rays terminated', line)
+keys = ('seconds', 'samples', 'cells_written', 'bytes', 'peak_rss')
+sys.exit(0 if all(k in d for k in keys) and m and
+         [int(g) for g in m.groups()] == [d['samples'], d['skipped'], d['terminated']] else 1)
+PY
+  then
+    passed=$((passed + 1)); else fail "render $m: --stats lacks keys or disagrees with stdout: $(head -1 "$out")"; fi
   if oiiotool --info -v r.exr 2>/dev/null | grep -q "float"; then passed=$((passed + 1)); else fail "render $m: EXR is not float"; fi
   rm -f r.exr r.json
 done
@@ -448,13 +500,19 @@ if [ $rc -eq 130 ] && grep -q "interrupted by SIGINT" "$err" && [ -z "$(find . -
   passed=$((passed + 1)); else fail "protocol SIGINT: exit $rc: $(tail -2 "$err")"; fi
 rm -rf slow slow.json
 
+fi  # render
+
+if in_part harness; then
+need_sloth
 # table1 and memory: quick runs, their files, and bad input.
 mkdir t1 mem
 ok "table1" table1 --runs 1 --warmup 0 --no-images --out t1 2>/dev/null
+expect_markdown "table1 stdout" t1/table1.md && expect_stdout "table1 names its files" "wrote t1/table1.csv and table1.md"
 if [ "$(grep -vc '^#' t1/table1.csv)" -eq 17 ] && grep -q '^step,method,median_s,min_s,max_s,samples,cells_written,bytes,rmse,max_abs_error' t1/table1.csv &&
   grep -q '^## Targets' t1/table1.md && grep -q '| initial | 319 | 340 |' t1/table1.md && grep -q 'vp-rays full' t1/table1.md; then
   passed=$((passed + 1)); else fail "table1: table1.csv or table1.md incomplete"; fi
-ok "memory" memory --size 4 --out mem 2>/dev/null
+ok "memory" memory --size 4 --out mem 2>/dev/null &&
+  expect_markdown "memory stdout" mem/memory.md
 if [ "$(grep -vc '^#' mem/memory.csv)" -eq 29 ] &&
   awk -F, '/^#/ || $1 == "rate" { next } $13 > 1 { bad = 1 } END { exit bad }' mem/memory.csv; then
   passed=$((passed + 1)); else fail "memory: rows or model error: $(head -12 mem/memory.csv)"; fi
@@ -467,7 +525,8 @@ bad "memory missing directory" "no/dir" memory --out no/dir
 
 # error-time: a small sweep, its model, and render --target-rmse reading it.
 mkdir et
-ok "error-time" error-time --phantoms thin-sheet,slabs --rates 2,4 --runs 1 --out et 2>/dev/null
+ok "error-time" error-time --phantoms thin-sheet,slabs --rates 2,4 --runs 1 --out et 2>/dev/null &&
+  expect_markdown "error-time stdout" et/error_time.md
 if [ "$(grep -vc "^#" et/error_time.csv)" -eq 85 ] && grep -q '"thin-sheet"' et/error_time_model.json &&
   grep -q 'vp rmse = d K^-p + e h^q' et/error_time.md; then
   passed=$((passed + 1)); else fail "error-time: files incomplete: $(head -3 et/error_time.csv)"; fi
@@ -484,7 +543,8 @@ bad "error-time bad rates" "--rates" error-time --rates 2,x --out .
 
 # scaling: one scale, one K, and bad input.
 mkdir sc
-ok "scaling" scaling --scales 1 --rates 2 --runs 1 --out sc 2>/dev/null
+ok "scaling" scaling --scales 1 --rates 2 --runs 1 --out sc 2>/dev/null &&
+  expect_markdown "scaling stdout" sc/scaling.md
 if grep -q '^sweep,' sc/scaling.csv && grep -q '^# commit: ' sc/scaling.csv && [ -s sc/scaling.md ]; then
   passed=$((passed + 1)); else fail "scaling: files incomplete: $(head -12 sc/scaling.csv)"; fi
 rm -rf sc
@@ -518,7 +578,8 @@ rm -f big.raw big.raw.json
 
 # progressive: three methods side by side on the sloth, stop conditions,
 # and bad input.
-ok "progressive" progressive sloth.vdb --method vp,sb,exact --levels 2 --batches 4 --schedule pixels --roi 40,60,80,120 --out pg 2>/dev/null
+ok "progressive" progressive sloth.vdb --method vp,sb,exact --levels 2 --batches 4 --schedule pixels --roi 40,60,80,120 --out pg 2>/dev/null &&
+  expect_stdout "progressive names its files" "wrote pg/anytime.csv and anytime.md (3 runs)"
 if grep -q '^method,run,point,elapsed_s,samples,rmse,level,refined_pixels,pass_end,roi_rmse,bound$' pg/anytime.csv &&
   grep -q '^# commit: ' pg/anytime.csv && [ "$(grep -c '^vp,0,' pg/anytime.csv)" -ge 5 ] &&
   [ "$(grep -c '^exact,0,' pg/anytime.csv)" -eq 3 ] && grep -q '^| vp |' pg/anytime.md &&
@@ -581,7 +642,7 @@ bad "peer scale with file" "--scale" peer sloth.vdb --scale 2 --out pr
 bad "peer tf without file" "--tf" peer --tf x.json --out pr
 bad "peer missing volume" "nothere.vdb" peer nothere.vdb --out pr
 bad "peer out parent missing" "no/dir" peer --out no/dir/pr
-bad "peer no python" "/nonexistent/python3" peer sheet.raw --python /nonexistent/python3 --out pr
+bad "peer no python" "/nonexistent/python3" peer sloth.vdb --python /nonexistent/python3 --out pr
 # A tiny run beside VTK when it is installed: the sloth averaged down to
 # 32x50x32, one run; every row present, and VTK's image within 0.08 rmse of
 # our exact one (measured 0.064 for the first image at this size; 0.035 at
@@ -601,6 +662,8 @@ if command -v xvfb-run >/dev/null 2>&1 && /usr/bin/python3 -c "import vtk" >/dev
 else
   echo "SKIP: python3-vtk9 or xvfb not installed; the peer run beside VTK not checked (harness/run peer installs them)"
 fi
+
+fi  # harness
 
 echo "$passed passed, $failures failed"
 [ "$failures" -eq 0 ]
