@@ -11,6 +11,8 @@ set -u
 vplane=${1:?usage: test_cli.sh PATH/TO/vplane}
 vplane=$(cd "$(dirname "$vplane")" && pwd)/$(basename "$vplane")
 data=$(cd "$(dirname "$0")" && pwd)/data
+checks_py=$(cd "$(dirname "$0")" && pwd)/cli_checks.py
+checks() { /usr/bin/python3 "$checks_py" "$@"; }
 
 tmp=$(mktemp -d "${TMPDIR:-/tmp}/vplane_cli.XXXXXX")
 trap 'rm -rf "$tmp"' EXIT
@@ -433,10 +435,13 @@ for s in initial reduction intensification refinement; do
     [ -s "demo/$s-$m.exr" ] && [ -s "demo/$s-$m.png" ] || fail "protocol: demo/$s-$m.exr/.png missing"
   done
 done
-# sb and sb-array equal exact at every step up to their 8-bit colours
-# (0.5/255 plus round-off); vp's error is small.
-if awk -F, '/^#/ || $1 == "step" { next } ($2 == "sb" || $2 == "sb-array") && $11 > 0.5 / 255 + 2e-6 { bad = 1 } $2 == "vp" && $11 > 0.1 { bad = 1 } END { exit bad }' demo/steps.csv; then
-  passed=$((passed + 1)); else fail "protocol: errors against exact too large: $(cat demo/steps.csv)"; fi
+# tests/cli_checks.py: every row has 2 runs and min <= median <= max; exact
+# is exact; sb and sb-array equal exact up to their 8-bit colours (0.5/255
+# plus round-off); every vp pixel is within the plane's own bound and vp's
+# rmse is above 0; steps.md has every row with the CSV's median, and its
+# acceleration table is the one the medians give.
+if msg=$(checks protocol demo 2); then
+  passed=$((passed + 1)); else fail "protocol: $msg"; fi
 # The protocol runner takes the splatting methods and measures splat-vp
 # against splat-exact: within the bound at every step.
 cat > sproto.json <<'JSON'
@@ -508,9 +513,12 @@ need_sloth
 mkdir t1 mem
 ok "table1" table1 --runs 1 --warmup 0 --no-images --out t1 2>/dev/null
 expect_markdown "table1 stdout" t1/table1.md && expect_stdout "table1 names its files" "wrote t1/table1.csv and table1.md"
+# Rows, timings and errors as for the protocol; the paper's ratio column
+# agrees with its seconds, and ours with the CSV's medians.
 if [ "$(grep -vc '^#' t1/table1.csv)" -eq 17 ] && grep -q '^step,method,median_s,min_s,max_s,samples,cells_written,bytes,rmse,max_abs_error' t1/table1.csv &&
-  grep -q '^## Targets' t1/table1.md && grep -q '| initial | 319 | 340 |' t1/table1.md && grep -q 'vp-rays full' t1/table1.md; then
+  grep -q '^## Targets' t1/table1.md && grep -q 'vp-rays full' t1/table1.md; then
   passed=$((passed + 1)); else fail "table1: table1.csv or table1.md incomplete"; fi
+if msg=$(checks table1 t1); then passed=$((passed + 1)); else fail "table1: $msg"; fi
 ok "memory" memory --size 4 --out mem 2>/dev/null &&
   expect_markdown "memory stdout" mem/memory.md
 if [ "$(grep -vc '^#' mem/memory.csv)" -eq 29 ] &&
