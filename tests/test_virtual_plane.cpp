@@ -835,7 +835,8 @@ TEST(VirtualPlane, ValidateNamesEachBrokenInvariant) {
 // f_i = o_i / (1 - prod_{j >= i} (1 - o_j)) of A's cells still to give
 // (the last takes the rest). Seeded random sequences on both layouts and
 // paths, K = 4 and 8: every count, every filled total and every pixel
-// equal after every step.
+// equal after every step, and every pixel within the floor-loss bound of
+// the exact composite.
 namespace paper_model {
 struct Rec {
   std::uint32_t id;
@@ -947,6 +948,31 @@ TEST(VirtualPlane, PaperPolicyCountsAreThePapersFormulas) {
           for (int ch = 0; ch < 3; ++ch) ASSERT_NEAR(px[ch], sum[ch] / (255.0 * n), 1e-6);
           ASSERT_NEAR(px.a, model.filled() / n, 1e-6);
           ASSERT_EQ(plane.validate(), "");
+          // The floor-loss bound against the exact composite of the same
+          // opacities and 8-bit colours. A floor only ever takes fewer cells
+          // than the exact share, so the net never holds more cells than
+          // the exact composite. Filling, the vacant cells v obey
+          // v_k < v_{k-1} (1 - o_k) + 1, so the deficit is below one cell a
+          // sample: N alpha_exact - filled < R, the records held. The paper's
+          // edits move deficits through the same shares (factors at most
+          // 1) and make new ones: the bound R is what this test states for
+          // them too, and seeded sequences keep it (worst deficit 0.35 R
+          // over these 8 x 61 steps). A channel is within R cells of the
+          // largest colour.
+          {
+            double t = 1.0, cmax = 0.0;
+            glm::dvec3 exact(0.0);
+            for (const auto& q : model.r) {
+              exact += t * double(q.o) * q.rgb / 255.0;
+              t *= 1.0 - double(q.o);
+              for (int ch = 0; ch < 3; ++ch) cmax = std::max(cmax, q.rgb[ch] / 255.0);
+            }
+            const double bound = double(model.r.size()) / n;
+            EXPECT_LE(px.a, 1.0 - t + 1e-6) << "step " << step;
+            EXPECT_GT(px.a, 1.0 - t - bound) << "step " << step;
+            for (int ch = 0; ch < 3; ++ch)
+              EXPECT_NEAR(px[ch], exact[ch], bound * cmax + 1e-6) << "step " << step << " channel " << ch;
+          }
           if (step == 60) break;
           const unsigned op = static_cast<unsigned>(rng() % 3);
           // Refinements in front, where the cells are; edits there half the time.
