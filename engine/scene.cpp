@@ -382,6 +382,8 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   const double last = std::ceil(std::ceil(ray.t1 / step_world_) / f_max) * f_max;
   const std::uint32_t exit_key = static_cast<std::uint32_t>(std::min(last, double(key_limit_)));
   hi = std::min(hi, exit_key);
+  // Past the last key's segment (at the coarsest factor) no span matters.
+  const double t_hi = hi >= exit_key ? std::numeric_limits<double>::infinity() : (double(hi) + f_max) * step_world_;
   // A pixel without refinements samples its own level all along, at keys
   // that stay aligned to it.
   const int own_level = pixel_level(state, x, y);
@@ -411,20 +413,36 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
           cursors[l] = octree::Octree::RayCursor(*lv.tree, ray.origin, ray.dir);
           cursor_made |= 1u << l;
         }
-        sp = cursors[l].next(t);
+        sp = cursors[l].next(t, t_hi);
       }
       if (t < sp.a) {
         const double t_exit = sp.a;
         std::uint32_t next = j + static_cast<std::uint32_t>(f);
-        // A pixel without refinements samples one level all along: jump to
-        // the first sample at or past the span's start. Otherwise step one
-        // sample at a time (a refinement boundary may lie in between).
-        if (!refined && std::isfinite(t_exit)) {
-          const double k = std::ceil((t_exit * (1.0 - 1e-12)) / (step_world_ * f) - 0.5);
-          if (k * f < double(hi)) next = std::max(next, static_cast<std::uint32_t>(std::max(k, 0.0)) * static_cast<std::uint32_t>(f));
-          else next = hi;
-        } else if (!refined) {
-          next = hi;
+        // Jump to the first sample at or past the span's start, while the
+        // level stays this one: all along for a pixel without refinements;
+        // else up to the block of f_max keys holding the next refinement
+        // boundary (below it every aligned key is in or out of each
+        // refinement as at j, so level_at does not change).
+        std::uint32_t level_end = hi;
+        if (refined) {
+          const std::uint32_t a = align_down(j, f_max);
+          std::uint32_t b = UINT32_MAX;
+          for (const Refinement* r : mine) {
+            if (r->key_lo > a) b = std::min(b, r->key_lo);
+            if (r->key_hi > a) b = std::min(b, r->key_hi);
+          }
+          if (b != UINT32_MAX) level_end = std::min(level_end, align_down(b, f_max));
+        }
+        if (level_end > next) {
+          if (std::isfinite(t_exit)) {
+            const double k = std::ceil((t_exit * (1.0 - 1e-12)) / (step_world_ * f) - 0.5);
+            if (k * f < double(level_end))
+              next = std::max(next, static_cast<std::uint32_t>(std::max(k, 0.0)) * static_cast<std::uint32_t>(f));
+            else
+              next = level_end;
+          } else {
+            next = level_end;
+          }
         }
         // Not past the end of the fine front: the own level resumes there.
         if (j < fine_end) next = std::min(next, fine_end);

@@ -289,7 +289,7 @@ double Octree::RayCursor::exit(int level, const std::int64_t idx[3], bool axes[3
   return e;
 }
 
-Octree::RayCursor::Span Octree::RayCursor::next(double t) {
+Octree::RayCursor::Span Octree::RayCursor::next(double t, double until) {
   if (!tree_) return {t, inf};
   const int top = tree_->levels() - 1;
   std::int64_t idx[3];
@@ -333,6 +333,7 @@ Octree::RayCursor::Span Octree::RayCursor::next(double t) {
     bool axes[3];
     const double e = exit(0, idx, axes);
     if (!(e < inf)) return {a, inf};
+    if (e >= until) return {a, e > a ? e : std::nextafter(a, inf)};
     step(0, axes, e);
     // b > a always: a ray going down an axis that starts exactly on a leaf's
     // low face gets e == a (that position still belongs to the leaf), and

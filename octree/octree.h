@@ -91,7 +91,9 @@ class Octree {
   // sampled, and the caller asks again from the first position at or after
   // b. a = +inf when nothing visible is left. Calls must come with
   // non-decreasing t. With a class list, nodes holding none of the classes
-  // count as transparent (a selective query).
+  // count as transparent (a selective query). next(t, until) may end the
+  // sampled span early at the first leaf face at or past `until`, where the
+  // caller stops anyway (a short walk need not find where the matter ends).
   class RayCursor {
    public:
     RayCursor() = default;
@@ -100,7 +102,7 @@ class Octree {
     struct Span {
       double a, b;
     };
-    Span next(double t);
+    Span next(double t, double until = std::numeric_limits<double>::infinity());
 
    private:
     bool empty_node(int level, const std::int64_t leafidx[3]) const;

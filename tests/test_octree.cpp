@@ -576,7 +576,7 @@ struct WalkCounts {
 // a = +inf; with `expect_skip_none` no position may be skipped.
 void walk(const Octree& t, const Brute& b, const std::vector<char>& vis, const Ray& r,
           const std::vector<int>* classes, std::mt19937_64& rng, Failures& f, WalkCounts& wc,
-          bool expect_skip_all = false, bool expect_skip_none = false) {
+          bool expect_skip_all = false, bool expect_skip_none = false, double until = inf) {
   Octree::RayCursor cur(t, r.origin, r.dir, classes);
   const Dims& nb = b.dims[0];
   // Between two calls the ray crosses at least one leaf face, and it
@@ -590,12 +590,20 @@ void walk(const Octree& t, const Brute& b, const std::vector<char>& vis, const R
            num(span.b) + ")";
   };
   ++wc.rays;
-  for (double at = r.t0; at <= r.t1;) {
+  // A walk given `until` stops there, as the renderer's short walks do.
+  for (double at = r.t0; at <= std::min(r.t1, until);) {
     if (at >= span.b) {
       const double prev_b = span.b;
-      span = cur.next(at);
+      span = cur.next(at, until);
       ++calls;
       ++wc.calls;
+      if (until < inf) {
+        // Ended early at `until` at most: the same start as a cursor that
+        // finds the whole span, and an end between until and that one's.
+        const Octree::RayCursor::Span whole = Octree::RayCursor(t, r.origin, r.dir, classes).next(at);
+        f.check(span.a == whole.a && span.b <= whole.b && (span.b >= until || span.b == whole.b),
+                [&] { return "until " + num(until) + ": whole span [" + num(whole.a) + ", " + num(whole.b) + "): " + what(at); });
+      }
       f.check(span.a >= at, [&] { return "a < t: " + what(at); });
       f.check(span.b >= span.a && (span.a == inf || span.b > span.a), [&] { return "bad span: " + what(at); });
       f.check(span.b > prev_b || span.b == inf, [&] { return "no progress: " + what(at); });
@@ -637,8 +645,11 @@ TEST(RayCursor, SkipsOnlyTransparentLeaves) {
         Failures f("cursor, " + where);
         const std::vector<int> none;  // an empty list: the plain cursor
         int i = 0;
-        for (const Ray& r : make_rays(*volumes()[vi].vol, rng(), 150))
-          walk(t, b, vis, r, i++ % 7 == 0 ? &none : nullptr, rng, f, wc);
+        for (const Ray& r : make_rays(*volumes()[vi].vol, rng(), 150)) {
+          // Every third ray a short walk's cursor: spans may end at `until`.
+          const double until = i % 3 == 1 ? r.t0 + (r.t1 - r.t0) * std::uniform_real_distribution<double>(0.0, 1.0)(rng) : inf;
+          walk(t, b, vis, r, i++ % 7 == 0 ? &none : nullptr, rng, f, wc, false, false, until);
+        }
       }
   EXPECT_GT(wc.skipped, 100000);
   EXPECT_GT(wc.sampled, 100000);
