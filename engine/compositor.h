@@ -15,8 +15,25 @@ namespace vplane::engine {
 // Opacity for a sample spacing `ratio` times the one `o` was defined for:
 // 1 - (1 - o)^ratio, computed so that tiny opacities keep their digits:
 // for a whole ratio up to 16 as a sum of positive terms, otherwise as
-// -expm1(ratio * log1p(-o)); o = 1 stays 1, o = 0 stays 0.
-double correct_opacity(double o, double ratio);
+// -expm1(ratio * log1p(-o)); o = 1 stays 1, o = 0 stays 0. Inline: the
+// sampler calls it for every sample (as a call it was about 3 % of a
+// render).
+inline double correct_opacity(double o, double ratio) {
+  o = sanitize_opacity(o);
+  if (!(ratio > 0.0) || !std::isfinite(ratio)) return ratio > 0.0 ? (o > 0.0 ? 1.0 : 0.0) : 0.0;
+  if (o >= 1.0) return 1.0;
+  if (o == 0.0) return 0.0;
+  // 1 - (1 - o)^n for a whole n as o (1 + (1 - o) + ... + (1 - o)^(n-1)):
+  // positive terms, no cancellation, and no log1p and expm1 per sample for
+  // the usual ratios (1 at the full level, 2, 4, ... for coarser levels).
+  if (ratio <= 16.0 && ratio == std::floor(ratio)) {
+    const double t = 1.0 - o;
+    double sum = 1.0;
+    for (int k = 1; k < static_cast<int>(ratio); ++k) sum = 1.0 + t * sum;
+    return sanitize_opacity(o * sum);
+  }
+  return sanitize_opacity(-std::expm1(ratio * std::log1p(-o)));
+}
 
 // The transmittance T = prod (1 - O) of a front-to-back sequence, as a
 // product: T near 0 keeps its digits, and after n samples it carries a
