@@ -156,7 +156,7 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, bool skip
   const auto f = static_cast<std::uint32_t>(scene.factor(level));
   const double step = scene.step_world();
   const bool edited = !st.edits.empty();
-  const datasets::Dims dc_ = coarse->nodes(0);
+  const datasets::Dims dc = coarse->nodes(0);
   // The most transmittance the fine ray can have in front of segment k.
   double t = renderer.transmittance_before(x, y, front);
   const double t_front = t;
@@ -206,7 +206,7 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, bool skip
     const bool coarse_in = tc >= ray.t0 && tc < ray.t1;
     if (coarse_in) {
       const octree::NodeRef n = coarse->leaf_at(ray.origin + ray.dir * tc);
-      rc.add(coarse_[leaf_index(dc_, n)]);
+      rc.add(coarse_[leaf_index(dc, n)]);
     }
     // Opacities: each fine sample's, then the segment's composite of n_in.
     double af_lo = rf.any ? rf.a_lo : 0.0, af_hi = rf.any ? rf.a_hi : 0.0;

@@ -346,24 +346,29 @@ TEST(Progressive, ImagesAndCountersDoNotDependOnThreadsOrRuns) {
   engine::SceneOptions o;
   o.termination = 0.02;
   auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
-  // 1 thread, 2 threads, and 2 threads again (run to run).
-  std::vector<glm::vec4> img[3];
-  std::uint64_t samples[3], cells[3];
-  std::size_t points[3];
-  for (int k = 0; k < 3; ++k) {
-    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(k == 0 ? 1 : 2));
-    auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(8));
-    const auto res = engine::run_progressive(*r, {});
-    img[k] = r->image();
-    samples[k] = res.counters.samples;
-    cells[k] = res.counters.cells_written;
-    points[k] = res.log.size();
-  }
-  for (int k = 1; k < 3; ++k) {
-    EXPECT_EQ(img[0], img[k]);
-    EXPECT_EQ(samples[0], samples[k]);
-    EXPECT_EQ(cells[0], cells[k]);
-    EXPECT_EQ(points[0], points[k]);
+  for (engine::Schedule schedule : {engine::Schedule::pixels, engine::Schedule::segments}) {
+    SCOPED_TRACE(schedule == engine::Schedule::pixels ? "pixels" : "segments");
+    engine::ProgressiveOptions po;
+    po.schedule = schedule;
+    // 1 thread, 2 threads, and 2 threads again (run to run).
+    std::vector<glm::vec4> img[3];
+    std::uint64_t samples[3], cells[3];
+    std::size_t points[3];
+    for (int k = 0; k < 3; ++k) {
+      tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(k == 0 ? 1 : 2));
+      auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(8));
+      const auto res = engine::run_progressive(*r, po);
+      img[k] = r->image();
+      samples[k] = res.counters.samples;
+      cells[k] = res.counters.cells_written;
+      points[k] = res.log.size();
+    }
+    for (int k = 1; k < 3; ++k) {
+      EXPECT_EQ(img[0], img[k]);
+      EXPECT_EQ(samples[0], samples[k]);
+      EXPECT_EQ(cells[0], cells[k]);
+      EXPECT_EQ(points[0], points[k]);
+    }
   }
 }
 
@@ -475,26 +480,6 @@ TEST(ProgressiveSegments, HomogeneousSegmentsAreNeverRefined) {
   // Each ray's front went no further than its first segment (the one at the face).
   EXPECT_LE(res.segments_refined, static_cast<std::uint64_t>(sc->width()) * sc->height());
   EXPECT_LE(max_diff(r->image(), ref->image()), 1.0 / 64 + 1.0 / 255);
-}
-
-TEST(ProgressiveSegments, ImagesDoNotDependOnThreads) {
-  auto v = shells(53, {30, 26, 40});
-  engine::SceneOptions o;
-  o.termination = 0.02;
-  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
-  std::vector<glm::vec4> img[2];
-  std::uint64_t samples[2];
-  for (int k = 0; k < 2; ++k) {
-    tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(k + 1));
-    auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(8));
-    engine::ProgressiveOptions po;
-    po.schedule = engine::Schedule::segments;
-    const auto res = engine::run_progressive(*r, po);
-    img[k] = r->image();
-    samples[k] = res.counters.samples;
-  }
-  EXPECT_EQ(img[0], img[1]);
-  EXPECT_EQ(samples[0], samples[1]);
 }
 
 TEST(ProgressiveSegments, RefineFrontsRejectsBadInput) {
