@@ -88,18 +88,21 @@ double time_to(const engine::ProgressiveResult& r, const std::vector<double>& se
   return std::numeric_limits<double>::quiet_NaN();
 }
 
-// First elapsed time at which the log is at or below `e`; NaN if never.
-double time_to(const engine::ProgressiveResult& r, double e) {
+// The first point of the log at or below `e`; null if none.
+const engine::AnytimePoint* first_at(const engine::ProgressiveResult& r, double e) {
   for (const auto& p : r.log)
-    if (p.rmse <= e) return p.elapsed_s;
-  return std::numeric_limits<double>::quiet_NaN();
+    if (p.rmse <= e) return &p;
+  return nullptr;
 }
 
-// Volume samples taken by the first point at or below `e`; NaN if never.
+// Its elapsed time and the volume samples taken by then; NaN if never.
+double time_to(const engine::ProgressiveResult& r, double e) {
+  const auto* p = first_at(r, e);
+  return p ? p->elapsed_s : std::numeric_limits<double>::quiet_NaN();
+}
 double samples_to(const engine::ProgressiveResult& r, double e) {
-  for (const auto& p : r.log)
-    if (p.rmse <= e) return double(p.samples);
-  return std::numeric_limits<double>::quiet_NaN();
+  const auto* p = first_at(r, e);
+  return p ? double(p->samples) : std::numeric_limits<double>::quiet_NaN();
 }
 
 std::string fmt(double v, int digits = 4) { return std::isfinite(v) ? format_number(v, digits) : std::string("never"); }

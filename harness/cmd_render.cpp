@@ -106,7 +106,10 @@ int cmd_render(Args& args) {
   }
   datasets::check_output_directory(out);
   check_image_name(out);
-  if (auto e = args.get("error")) datasets::check_output_directory(*e), check_image_name(*e);
+  if (auto e = args.get("error")) {
+    datasets::check_output_directory(*e);
+    check_image_name(*e);
+  }
   if (auto e = args.get("stats")) datasets::check_output_directory(*e);
 
   auto vol = std::make_shared<const datasets::Volume>(datasets::read_volume(file, {}, args.get_or("grid", "density")));
