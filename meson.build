@@ -33,6 +33,8 @@ glog_dep  = dependency('libglog')
 ceres_lib = cxx.find_library('ceres')
 ceres_dep = declare_dependency(dependencies : [ceres_lib, eigen_dep, glog_dep])
 threads_dep = dependency('threads')
+# cpp-httplib (libcpp-httplib-dev): the viewer's HTTP server.
+httplib_dep = dependency('cpp-httplib')
 # nifticlib (libnifti2-dev) ships a CMake config only, and its headers in
 # /usr/include/nifti include each other by bare name (<znzlib.h>); teem
 # (libteem-dev) has neither pkg-config nor a config Meson can use.
@@ -68,6 +70,7 @@ top_inc = include_directories('.')
 subdir('datasets')
 subdir('octree')
 subdir('engine')
+subdir('viewer')
 subdir('harness')
 if get_option('tests').allowed() and gtest_dep.found()
   subdir('tests')

@@ -314,6 +314,7 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
     p.refined = refined;
     p.pass_end = pass_end;
     res.log.push_back(p);
+    if (hooks.point) hooks.point(renderer, p);
     if (options.target_rmse > 0.0 && p.rmse <= options.target_rmse) return res.stopped_by = "target", true;
     if (p.elapsed_s >= options.budget_s) return res.stopped_by = "budget", true;
     if (hooks.stop && hooks.stop()) return res.stopped_by = "interrupted", true;

@@ -71,6 +71,9 @@ struct ProgressiveHooks {
   std::function<void(const Renderer&, int level)> pass_done;
   // Polled between batches: true stops the run (an interruption).
   std::function<bool()> stop;
+  // After each point of the anytime log, with the image it describes (not
+  // timed): what a viewer shows while the run goes on.
+  std::function<void(const Renderer&, const AnytimePoint&)> point;
 };
 
 struct ProgressiveResult {

@@ -1,6 +1,8 @@
 // Template definitions for engine/renderer.h.
 #pragma once
 
+#include <algorithm>
+
 #include <tbb/blocked_range.h>
 #include <tbb/blocked_range2d.h>
 #include <tbb/combinable.h>
@@ -125,6 +127,14 @@ bool apply_refinement(VirtualPlane& plane, int x, int y, std::span<const Replace
     c.cells_written += st.cells_written;
     note_dropped(st, end);
   }
+  // A ray that stopped early holds nothing from end.next on (a replacement
+  // that fills the net drops what lies behind and moves end.next to the
+  // first dropped key): fine samples there would own no cell, and the ray
+  // takes them again if cells reopen. So none is inserted there.
+  if (end.terminated)
+    added = added.first(static_cast<std::size_t>(
+        std::lower_bound(added.begin(), added.end(), end.next, [](const Sample& s, std::uint32_t k) { return s.id < k; }) -
+        added.begin()));
   if (!added.empty()) {
     const EditStats st = plane.insert(x, y, added);
     c.cells_written += st.cells_written;

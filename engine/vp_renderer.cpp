@@ -156,7 +156,20 @@ class VpRenderer final : public Renderer {
     return c;
   }
 
-  std::string validate() const override { return plane_ ? plane_->validate() : std::string(); }
+  // The plane's invariants, and the rays': a ray that stopped early holds
+  // nothing at or behind the key it would continue from.
+  std::string validate() const override {
+    if (!plane_) return {};
+    for (int y = 0; y < config_.height; ++y)
+      for (int x = 0; x < config_.width; ++x) {
+        const auto recs = plane_->samples(x, y);
+        const RayEnd& e = ends_[index(x, y)];
+        if (e.terminated && !recs.empty() && recs.back().id >= e.next)
+          return "pixel (" + std::to_string(x) + ", " + std::to_string(y) + ") holds key " + std::to_string(recs.back().id) +
+                 " behind its ray's end " + std::to_string(e.next);
+      }
+    return plane_->validate();
+  }
 
  private:
   std::size_t index(int x, int y) const { return static_cast<std::size_t>(y) * config_.width + x; }

@@ -6,6 +6,7 @@
 #include <memory>
 #include <stdexcept>
 
+#include <OpenImageIO/filesystem.h>
 #include <OpenImageIO/imageio.h>
 #include <glm/common.hpp>
 
@@ -45,6 +46,29 @@ void write_image(const std::string& path, int width, int height, const std::vect
       throw datasets::InputError(path, "cannot write: " + out->geterror());
     out->close();
   });
+}
+
+std::string png_over_black(int width, int height, const std::vector<glm::vec4>& rgba) {
+  if (rgba.size() != static_cast<std::size_t>(width) * static_cast<std::size_t>(height))
+    throw std::invalid_argument("png: " + std::to_string(rgba.size()) + " pixels for a " + std::to_string(width) + "x" +
+                                std::to_string(height) + " image");
+  std::vector<unsigned char> px(rgba.size() * 3);
+  for (std::size_t i = 0; i < rgba.size(); ++i)
+    for (int c = 0; c < 3; ++c) {
+      // Premultiplied colour is the colour over black.
+      const float v = rgba[i][c];
+      px[i * 3 + static_cast<std::size_t>(c)] =
+          static_cast<unsigned char>(std::lround((std::isfinite(v) ? std::clamp(v, 0.0f, 1.0f) : 0.0f) * 255.0f));
+    }
+  std::vector<unsigned char> bytes;
+  OIIO::Filesystem::IOVecOutput proxy(bytes);
+  auto out = OIIO::ImageOutput::create("image.png", &proxy);
+  if (!out) throw std::runtime_error("png: OpenImageIO has no PNG writer");
+  OIIO::ImageSpec spec(width, height, 3, OIIO::TypeDesc::UINT8);
+  spec.attribute("Software", "vplane");
+  if (!out->open("image.png", spec) || !out->write_image(OIIO::TypeDesc::UINT8, px.data()) || !out->close())
+    throw std::runtime_error("png: " + out->geterror());
+  return std::string(bytes.begin(), bytes.end());
 }
 
 ImageError image_error(const std::vector<glm::vec4>& a, const std::vector<glm::vec4>& b) {

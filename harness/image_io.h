@@ -13,6 +13,10 @@ namespace vplane::harness {
 // EXR gets linear float RGBA, other formats 8 bits per channel.
 void write_image(const std::string& path, int width, int height, const std::vector<glm::vec4>& rgba);
 
+// PNG bytes of the image composited over black (RGB, 8 bits, non-finite
+// values as 0): what a page shows.
+std::string png_over_black(int width, int height, const std::vector<glm::vec4>& rgba);
+
 // InputError(path, ...) unless OpenImageIO has a writer for the name's
 // extension: for commands to refuse an output name before they render.
 void check_image_name(const std::string& path);

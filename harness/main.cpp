@@ -8,6 +8,7 @@
 #include "datasets/error.h"
 #include "harness/commands.h"
 #include "harness/interrupt.h"
+#include "viewer/server.h"
 
 namespace {
 
@@ -42,6 +43,8 @@ const Entry entries[] = {
      vplane::harness::cmd_peer},
     {"stability", "numerical stability report of the virtual plane's tools",
      vplane::harness::cmd_stability},
+    {"serve", "a viewer in the browser: progressive preview and selective edits, live",
+     vplane::viewer::cmd_serve},
 };
 
 int usage(std::FILE* out) {

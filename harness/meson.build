@@ -5,19 +5,35 @@ build_info_h = vcs_tag(
   command : ['git', '-C', meson.project_source_root(), 'describe', '--always', '--dirty'],
   fallback : 'unknown')
 
-harness_sources = files(
-  'main.cpp',
+# The harness library: what the commands share (options, scenes, protocols,
+# images, fits), linked by the vplane program, the viewer and the tests.
+harness_lib = static_library('vplane_harness',
   'args.cpp',
-  'cmd_phantom.cpp',
-  'cmd_info.cpp',
-  'cmd_compress.cpp',
-  'cmd_stability.cpp',
-  'cmd_render.cpp',
   'image_io.cpp',
   'options.cpp',
   'scene_setup.cpp',
   'protocol.cpp',
   'protocol_runner.cpp',
+  'fit.cpp',
+  'target.cpp',
+  'run_info.cpp',
+  'interrupt.cpp',
+  build_info_h,
+  include_directories : top_inc,
+  dependencies : [engine_dep, octree_dep, datasets_dep, oiio_dep, ceres_dep, json_dep, threads_dep])
+harness_dep = declare_dependency(link_with : harness_lib, include_directories : top_inc,
+  sources : build_info_h,
+  dependencies : [engine_dep, octree_dep, datasets_dep, oiio_dep, ceres_dep, json_dep, threads_dep])
+
+# The program: one cmd_*.cpp per subcommand; viewer/ brings `serve` (its
+# sources, listed there, are compiled in here, as they need this library).
+harness_sources = files(
+  'main.cpp',
+  'cmd_phantom.cpp',
+  'cmd_info.cpp',
+  'cmd_compress.cpp',
+  'cmd_stability.cpp',
+  'cmd_render.cpp',
   'cmd_protocol.cpp',
   'cmd_table1.cpp',
   'cmd_projection.cpp',
@@ -26,12 +42,8 @@ harness_sources = files(
   'cmd_scaling.cpp',
   'cmd_progressive.cpp',
   'cmd_peer.cpp',
-  'fit.cpp',
-  'target.cpp',
-  'run_info.cpp',
-  'interrupt.cpp',
 )
-vplane_exe = executable('vplane', harness_sources, build_info_h,
+vplane_exe = executable('vplane', harness_sources, viewer_sources,
   include_directories : top_inc,
   cpp_args : ['-DVPLANE_PEER_SCRIPT="' + meson.current_source_dir() / 'peer_vtk.py' + '"'],
-  dependencies : [engine_dep, octree_dep, datasets_dep, oiio_dep, ceres_dep, json_dep, threads_dep])
+  dependencies : [harness_dep, viewer_deps])

@@ -11,6 +11,8 @@ VPLANE_PACKAGES=(
   libnifti2-dev libteem-dev mricron-data
   libgtest-dev libbenchmark-dev
   python3-matplotlib python3-numpy
+  libcpp-httplib-dev
+  chromium chromium-driver python3-selenium
 )
 
 # What `harness/run peer` alone needs (VTK's CPU ray caster and a virtual X

@@ -12,11 +12,10 @@ test_modules = {
   'progressive' : {'sources' : files('test_progressive.cpp'), 'deps' : [engine_dep]},
   'splat' : {'sources' : files('test_splat.cpp'), 'deps' : [engine_dep]},
   'octree' : {'sources' : files('test_octree.cpp'), 'deps' : [octree_dep]},
-  # Harness pieces behind every published number (the harness is a program:
-  # its sources are compiled in here).
-  'harness' : {'sources' : files('test_harness.cpp', '../harness/image_io.cpp', '../harness/target.cpp',
-                                 '../harness/fit.cpp'),
-               'deps' : [datasets_dep, oiio_dep, ceres_dep, json_dep, glm_dep]},
+  # Harness pieces behind every published number.
+  'harness' : {'sources' : files('test_harness.cpp'), 'deps' : [harness_dep]},
+  # The viewer's server over loopback HTTP (its sources, as the program has them).
+  'viewer' : {'sources' : [files('test_viewer.cpp'), viewer_sources], 'deps' : [harness_dep] + viewer_deps},
 }
 # Every test knows the source tree (shipped data files), and sanitizer
 # builds (-Db_sanitize=address,undefined) fail on any report but the
@@ -42,6 +41,11 @@ foreach cli_part : ['files', 'render', 'harness']
     suite : 'cli', timeout : 600, depends : vplane_exe, env : test_env,
     workdir : meson.current_build_dir())
 endforeach
+
+# The viewer's page in headless Chromium (Debian chromium, chromium-driver and
+# python3-selenium, which tests/run installs), driven as a user would.
+test('viewer-browser', find_program('/usr/bin/python3'), args : [files('test_viewer_browser.py'), vplane_exe.full_path()],
+  suite : 'viewer', timeout : 300, depends : vplane_exe, env : test_env, workdir : meson.current_build_dir())
 
 # Microbenchmarks (-Dbench=enabled; run with `meson test -C build --benchmark`).
 if bench_dep.found()

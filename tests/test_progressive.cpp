@@ -12,6 +12,7 @@
 
 #include <tbb/global_control.h>
 
+#include "datasets/phantom.h"
 #include "datasets/transfer_function.h"
 #include "engine/progressive.h"
 #include "engine/renderer.h"
@@ -572,4 +573,55 @@ TEST(Progressive, MaySelectIsFalseOnlyWhereNoSampleHasTheClasses) {
   EXPECT_GT(no, 20u);   // the query does rule pixels out
   EXPECT_GT(yes, 20u);  // and finds the ones that hold the classes
   EXPECT_TRUE(sc->may_select(0, 0, {}, 0, 10));  // no class selected = every class
+}
+
+// The tools after a progressive run, as the viewer applies them: a
+// reduction to 0 (cells reopen, rays continue), an intensification and a
+// refinement on the plane the segments schedule left, vp and sb, with early
+// termination. Each edit gives the exact image of the edited scene within
+// the structure's own bound, and the plane stays valid.
+TEST(ProgressiveSegments, EditsAfterTheScheduleMatchExact) {
+  datasets::PhantomOptions ph; ph.labels = false;
+  auto v = std::make_shared<datasets::Volume>(datasets::make_phantom(ph).volume);
+  engine::SceneOptions o;
+  // Levels 0..3 with leaves as wide as level 0's, as the viewer builds them.
+  const octree::Pyramid p(v, 3);
+  std::vector<engine::LevelSpec> levels;
+  for (int l = 0; l <= 3; ++l) levels.push_back({p.level(l), 1 << l, "L" + std::to_string(l), std::max(2, o.brick >> l)});
+  auto sc = std::make_unique<engine::Scene>(engine::Camera::ortho_z(v->dims(), v->spacing()), std::move(levels),
+                                            datasets::TransferFunction::sloth_default(), o);
+  for (auto m : {engine::Method::vp, engine::Method::sb}) {
+    SCOPED_TRACE(std::string(engine::method_name(m)));
+    auto r = engine::make_renderer(m, *sc, at(3), plane(8));
+    engine::ProgressiveOptions po;
+    po.batches = 4;
+    po.schedule = engine::Schedule::segments;
+    ASSERT_EQ(engine::run_progressive(*r, po).stopped_by, "level 0");
+    EXPECT_EQ(r->validate(), "");
+    engine::OpacityEdit reduce;
+    reduce.region = {0, 68, 128, 132, nullptr};
+    reduce.factor = 0.0;
+    reduce.classes.set(static_cast<std::size_t>(sc->tf().find("skin")));
+    reduce.classes.set(static_cast<std::size_t>(sc->tf().find("fat")));
+    reduce.classes.set(static_cast<std::size_t>(sc->tf().find("soft")));
+    engine::OpacityEdit intensify;
+    intensify.region = {6, 4, 34, 30, nullptr};
+    intensify.factor = 3.0;
+    engine::Counters c;
+    for (const engine::OpacityEdit* e : {&reduce, &intensify}) {
+      ASSERT_NO_THROW(r->edit(*e, c));
+      EXPECT_EQ(r->validate(), "");
+      engine::SceneState st;
+      st.edits = r->state().edits;
+      auto exact = engine::make_renderer(engine::Method::exact, *sc, st);
+      exact->render(c);
+      const auto img = r->image(), truth = exact->image();
+      for (int y = 0; y < sc->height(); ++y)
+        for (int x = 0; x < sc->width(); ++x) {
+          const std::size_t i = static_cast<std::size_t>(y) * sc->width() + x;
+          const double b = r->rounding_bound(x, y) + o.termination + 1.0 / 64 + 1e-6;
+          for (int ch = 0; ch < 4; ++ch) ASSERT_LE(std::abs(img[i][ch] - truth[i][ch]), b) << x << "," << y << " ch " << ch;
+        }
+    }
+  }
 }
