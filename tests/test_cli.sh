@@ -342,6 +342,33 @@ bad "compress unknown format" bad.png compress --axis z sloth.vdb --out bad.png
 bad "compress missing directory" no/dir/bad.vdb compress --axis z sloth.vdb --out no/dir/bad.vdb
 bad "compress --grid on raw" sheet.raw compress --axis z sheet.raw --out bad.raw --grid density
 
+# vplane serve: refused before it listens (the page's own requests are
+# tests/test_viewer.cpp's and tests/test_viewer_browser.py's).
+bad "serve missing volume" missing.vdb serve missing.vdb --port 0
+bad "serve not a vdb" text.vdb serve text.vdb --port 0
+bad "serve missing tf" missing.tf.json serve --tf missing.tf.json --port 0
+bad "serve bad --port" "--port" serve --port 70000
+bad "serve bad --levels" "--levels" serve --levels 9 --port 0
+bad "serve unknown phantom" "octopus" serve --phantom octopus --port 0
+bad "serve two volumes" "expects one volume" serve sloth.vdb sheet.raw --port 0
+bad "serve volume and phantom" "expects one volume" serve sloth.vdb --phantom sloth --port 0
+bad "serve unknown option" "--bogus" serve --bogus 1
+bad "serve bad host" "cannot listen" serve --host 203.0.113.7 --port 8080
+# A port in use: another server holds it.
+"$vplane" serve --port 0 --levels 0 >serve.out 2>/dev/null &
+serve_pid=$!
+for _ in $(seq 100); do [ -s serve.out ] && break; sleep 0.1; done
+serve_port=$(sed -n 's|^vplane: serving http://127.0.0.1:\([0-9]*\)/$|\1|p' serve.out)
+if [ -n "$serve_port" ]; then
+  rm -f serve.out
+  bad "serve port in use" "cannot listen on 127.0.0.1:$serve_port" serve --port "$serve_port"
+else
+  fail "serve --port 0 printed no address: $(head -c 200 serve.out)"
+  rm -f serve.out
+fi
+kill "$serve_pid" 2>/dev/null
+wait "$serve_pid" 2>/dev/null
+
 fi  # files
 
 if in_part render; then

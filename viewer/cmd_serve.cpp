@@ -3,6 +3,7 @@
 #include <cstdio>
 #include <filesystem>
 #include <memory>
+#include <optional>
 
 #include "datasets/error.h"
 #include "datasets/phantom.h"
@@ -34,43 +35,57 @@ int cmd_serve(harness::Args& args) {
   if (args.get("scale") && file.empty() == false) throw datasets::InputError(args.command(), "--scale goes with --phantom");
   const int port = static_cast<int>(args.get_int("port", 8080, 0, 65535));
   const int levels = static_cast<int>(args.get_int("levels", 3, 0, 6));
-  Source src;
-  src.levels = levels;
+  const std::string host = args.get_or("host", "127.0.0.1");
+  std::optional<datasets::PhantomKind> kind;
+  datasets::PhantomOptions po;
   if (file.empty()) {
     const std::string name = args.get_or("phantom", "sloth");
-    const auto kind = datasets::phantom_kind_from_name(name);
+    kind = datasets::phantom_kind_from_name(name);
     if (!kind) throw datasets::InputError(args.command(), "--phantom: unknown kind '" + name + "'");
-    datasets::PhantomOptions po;
     po.kind = *kind;
     po.scale = static_cast<int>(args.get_int("scale", 1, 1, 8));
     po.labels = false;
-    std::fprintf(stderr, "serve: making the %s phantom at scale %d\n", name.c_str(), po.scale);
-    src.volume = std::make_shared<const datasets::Volume>(datasets::make_phantom(po).volume);
-    src.name = "phantom " + name + " (scale " + std::to_string(po.scale) + ")";
-    src.volume_json = {{"phantom", name}, {"scale", po.scale}, {"seed", po.seed}};
   } else {
-    std::fprintf(stderr, "serve: reading %s\n", file.c_str());
-    src.volume = std::make_shared<const datasets::Volume>(datasets::read_volume(file, {}, args.get_or("grid", "density")));
-    src.name = std::filesystem::path(file).filename().string();
-    src.volume_json = std::filesystem::absolute(file).lexically_normal().string();
+    datasets::precheck_volume(file);
   }
+  // Everything that can be refused cheaply first (the transfer function, the
+  // address), then the volume and the scene.
+  Source src;
+  src.levels = levels;
   if (auto tf = args.get("tf")) {
     src.tf = datasets::TransferFunction::load(*tf);
     src.tf_file = std::filesystem::absolute(*tf).lexically_normal().string();
   } else {
     src.tf = datasets::TransferFunction::sloth_default();
   }
-  std::fprintf(stderr, "serve: building the scene (levels 0..%d)\n", levels);
-  Session session(std::move(src));
+  std::unique_ptr<Session> session;
   ServeOptions so;
-  so.host = args.get_or("host", "127.0.0.1");
+  so.host = host;
   so.port = port;
   so.on_listen = [](const std::string& url) {
     std::printf("vplane: serving %s\n", url.c_str());
     std::fflush(stdout);
   };
   so.stop = [] { return harness::interrupted(); };
-  return serve(session, so);
+  return serve(
+      [&]() -> Session& {
+        if (kind) {
+          const std::string name = args.get_or("phantom", "sloth");
+          std::fprintf(stderr, "serve: making the %s phantom at scale %d\n", name.c_str(), po.scale);
+          src.volume = std::make_shared<const datasets::Volume>(datasets::make_phantom(po).volume);
+          src.name = "phantom " + name + " (scale " + std::to_string(po.scale) + ")";
+          src.volume_json = {{"phantom", name}, {"scale", po.scale}, {"seed", po.seed}};
+        } else {
+          src.volume = std::make_shared<const datasets::Volume>(datasets::read_volume(file, {}, args.get_or("grid", "density")));
+          std::fprintf(stderr, "serve: read %s\n", file.c_str());
+          src.name = std::filesystem::path(file).filename().string();
+          src.volume_json = std::filesystem::absolute(file).lexically_normal().string();
+        }
+        std::fprintf(stderr, "serve: building the scene (levels 0..%d)\n", levels);
+        session = std::make_unique<Session>(std::move(src));
+        return *session;
+      },
+      so);
 }
 
 }  // namespace vplane::viewer

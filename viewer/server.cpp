@@ -5,6 +5,8 @@
 #include <exception>
 #include <thread>
 
+#include <sys/socket.h>
+
 #include <httplib.h>
 #include <nlohmann/json.hpp>
 
@@ -53,8 +55,24 @@ httplib::Server::Handler guarded(F f) {
 
 }  // namespace
 
-int serve(Session& session, const ServeOptions& options) {
+int serve(const std::function<Session&()>& make, const ServeOptions& options) {
   httplib::Server svr;
+  // SO_REUSEADDR only: httplib's default also sets SO_REUSEPORT, with which
+  // a second server binds a port that one already listens on, and the two
+  // take each other's requests.
+  svr.set_socket_options([](int sock) {
+    int yes = 1;
+    ::setsockopt(sock, SOL_SOCKET, SO_REUSEADDR, &yes, sizeof(yes));
+  });
+  int port = options.port;
+  if (port == 0) {
+    port = svr.bind_to_any_port(options.host);
+    if (port < 0) throw datasets::InputError("serve", "cannot listen on " + options.host);
+  } else if (!svr.bind_to_port(options.host, port)) {
+    throw datasets::InputError("serve", "cannot listen on " + options.host + ":" + std::to_string(port) +
+                                            " (in use, or not an address of this machine)");
+  }
+  Session& session = make();
   svr.set_payload_max_length(options.max_body);
   svr.set_read_timeout(10, 0);
   svr.set_write_timeout(10, 0);
@@ -98,14 +116,6 @@ int serve(Session& session, const ServeOptions& options) {
       send_error(res, res.status, "request: refused (HTTP " + std::to_string(res.status) + ")");
   });
 
-  int port = options.port;
-  if (port == 0) {
-    port = svr.bind_to_any_port(options.host);
-    if (port < 0) throw datasets::InputError("serve", "cannot listen on " + options.host);
-  } else if (!svr.bind_to_port(options.host, port)) {
-    throw datasets::InputError("serve", "cannot listen on " + options.host + ":" + std::to_string(port) +
-                                            " (in use, or not an address of this machine)");
-  }
   std::atomic<bool> done{false};
   std::thread watch([&] {
     while (!done) {

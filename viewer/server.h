@@ -33,9 +33,13 @@ struct ServeOptions {
   std::function<bool()> stop;
 };
 
-// Serves `session` until options.stop says so; returns 0, or throws
-// datasets::InputError when the address cannot be bound.
-int serve(Session& session, const ServeOptions& options);
+// Binds the address (datasets::InputError when it cannot), then makes the
+// session with `make` (so that a taken port is refused before the scene
+// is built), then serves it until options.stop says so; returns 0.
+int serve(const std::function<Session&()>& make, const ServeOptions& options);
+inline int serve(Session& session, const ServeOptions& options) {
+  return serve([&]() -> Session& { return session; }, options);
+}
 
 // `vplane serve` (viewer/cmd_serve.cpp).
 int cmd_serve(harness::Args& args);
