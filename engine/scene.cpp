@@ -249,7 +249,9 @@ inline float specular_power(float x, float n) {
 
 }  // namespace
 
-bool Scene::brick_sample(const Level& lv, const glm::dvec3& p, float vg[4]) const {
+// Inlined into sample(): as a call its result went through memory, and the
+// reload waited on the store (about 6 % of a render, perf annotate).
+[[gnu::always_inline]] inline bool Scene::brick_sample(const Level& lv, const glm::dvec3& p, float vg[4]) const {
   if (!lv.bricks) return false;
   const glm::dvec3 u = p * lv.inv_spacing - 0.5;
   // Inside [1, n - 2] on every axis the six lookups never clamp (and the
