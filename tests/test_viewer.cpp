@@ -5,6 +5,12 @@
 // that arrive together are serialised; a request stops a running preview.
 #include <gtest/gtest.h>
 
+#include <arpa/inet.h>
+#include <netinet/in.h>
+#include <sys/socket.h>
+#include <sys/time.h>
+#include <unistd.h>
+
 #include <atomic>
 #include <future>
 #include <memory>
@@ -113,6 +119,20 @@ class Viewer : public ::testing::Test {
     EXPECT_EQ(s1["version"], s0["version"]);
     EXPECT_EQ(s1["method"], s0["method"]);
     EXPECT_EQ(s1["rate"], s0["rate"]);
+    EXPECT_EQ(s1["camera"], s0["camera"]);
+    EXPECT_EQ(s1["progress"]["stopped_by"], s0["progress"]["stopped_by"]);
+  }
+  // The same for a request built by hand: headers as given.
+  void refused_raw(const httplib::Headers& headers, const std::string& body, const char* type, int status,
+                   const std::string& words) {
+    const std::string before = image();
+    httplib::Client cl("127.0.0.1", port_);
+    auto r = cl.Post("/api/edit", headers, body, type);
+    ASSERT_TRUE(r);
+    EXPECT_EQ(r->status, status);
+    EXPECT_NE(json::parse(r->body)["error"].get<std::string>().find(words), std::string::npos) << r->body;
+    EXPECT_EQ(image(), before);
+    EXPECT_EQ(state()["edits"].size(), 0u);
   }
 
   static inline viewer::Session* session_ = nullptr;
@@ -153,12 +173,55 @@ TEST_F(Viewer, BadRequestsChangeNothing) {
   refused("/api/edit", R"({"op": "reduce", "factor": 0.5, "volume": "/etc/passwd"})", 400, "unknown key 'volume'");
   refused("/api/edit", R"({"op": "reduce", "factor": 0.5, "name": "x"})", 400, "name");
   refused("/api/edit", R"({"op": "reduce", "depth": [5, 2], "factor": 0.5})", 400, "depth");
+  refused("/api/edit", R"({"op": 5, "factor": 0.5})", 400, "op must be a string");
+  refused("/api/edit", R"({"op": "reduce", "factor": 1e400})", 400, "not valid JSON");
+  refused("/api/edit", R"({"op": "reduce", "factor": 0.5, "region": [0, 0, 1e12, 5]})", 400, "region");
   refused("/api/edit", std::string(100000, ' '), 413, "over 16384 bytes");
+  refused("/api/config", R"({"rate": 4294967304})", 400, "rate must be in [2, 64]");
+  refused("/api/config", R"({"rate": 8.5})", 400, "rate must be an integer");
+  refused("/api/config", R"({"method": "exact", "camera": {"type": "ortho", "size": [30000, 30000]}})", 400,
+          "at most 4194304 pixels");
   refused("/api/config", R"({"rate": 1})", 400, "rate must be in [2, 64]");
   refused("/api/config", R"({"method": "splat-vp"})", 400, "method must be vp, sb, sb-array or exact");
   refused("/api/config", R"({"camera": {"type": "ortho", "fov": 30}})", 400, "does not apply to camera type ortho");
   refused("/api/config", R"({"volume": "x.vdb"})", 400, "unknown key 'volume'");
   refused("/api/undo", "", 400, "nothing to undo");
+  // Requests a page of another site could make, and bodies without a length.
+  refused_raw({{"Host", "evil.example:" + std::to_string(port_)}}, R"({"op": "reduce", "factor": 0})", "application/json", 403,
+              "is not this server's address");
+  refused_raw({{"Origin", "http://evil.example"}}, R"({"op": "reduce", "factor": 0})", "application/json", 403,
+              "from another site");
+  refused_raw({}, R"({"op": "reduce", "factor": 0})", "text/plain", 415, "must be application/json");
+  {
+    // A chunked body, by hand (the server answers before the body ends).
+    const std::string before = image();
+    const int fd = ::socket(AF_INET, SOCK_STREAM, 0);
+    ASSERT_GE(fd, 0);
+    sockaddr_in addr{};
+    addr.sin_family = AF_INET;
+    addr.sin_port = htons(static_cast<std::uint16_t>(port_));
+    addr.sin_addr.s_addr = htonl(INADDR_LOOPBACK);
+    ASSERT_EQ(::connect(fd, reinterpret_cast<sockaddr*>(&addr), sizeof addr), 0);
+    const std::string req = "POST /api/edit HTTP/1.1\r\nHost: 127.0.0.1:" + std::to_string(port_) +
+                            "\r\nContent-Type: application/json\r\nTransfer-Encoding: chunked\r\n\r\n1000\r\n" +
+                            std::string(4096, ' ') + "\r\n";
+    ASSERT_EQ(::send(fd, req.data(), req.size(), 0), static_cast<ssize_t>(req.size()));
+    // The whole reply: headers, then Content-Length bytes of body.
+    timeval tv{5, 0};
+    ::setsockopt(fd, SOL_SOCKET, SO_RCVTIMEO, &tv, sizeof tv);
+    std::string reply;
+    char buf[512];
+    auto complete = [&] {
+      const auto end = reply.find("\r\n\r\n"), cl = reply.find("Content-Length: ");
+      return end != std::string::npos && cl != std::string::npos && cl < end &&
+             reply.size() >= end + 4 + std::stoul(reply.substr(cl + 16));
+    };
+    for (ssize_t got; !complete() && (got = ::recv(fd, buf, sizeof buf, 0)) > 0;) reply.append(buf, static_cast<std::size_t>(got));
+    ::close(fd);
+    EXPECT_EQ(reply.rfind("HTTP/1.1 411", 0), 0u) << reply;
+    EXPECT_NE(reply.find("no chunked transfer"), std::string::npos) << reply;
+    EXPECT_EQ(image(), before);
+  }
   auto r = client().Get("/api/nothing");
   ASSERT_TRUE(r);
   EXPECT_EQ(r->status, 404);
@@ -168,7 +231,7 @@ TEST_F(Viewer, BadRequestsChangeNothing) {
 TEST_F(Viewer, RegionalEditChangesTheRegionOnlyAndUndoRestoresIt) {
   const std::string before = image();
   const Rgb a = decode(before);
-  auto r = client().Post("/api/edit", R"({"op": "reduce", "classes": ["skin", "fat", "soft"], "region": [0, 68, 128, 132], "factor": 0})",
+  auto r = client().Post("/api/edit", R"({"op": "reduce", "classes": ["skin", "fat", "soft"], "region": [20, 68, 100, 132], "factor": 0})",
                          "application/json");
   ASSERT_TRUE(r);
   ASSERT_EQ(r->status, 200) << r->body;
@@ -184,7 +247,7 @@ TEST_F(Viewer, RegionalEditChangesTheRegionOnlyAndUndoRestoresIt) {
     for (int x = 0; x < a.width; ++x)
       for (int c = 0; c < 3; ++c) {
         const std::size_t i = (static_cast<std::size_t>(y) * a.width + x) * 3 + c;
-        if (y >= 68 && y < 132)
+        if (y >= 68 && y < 132 && x >= 20 && x < 100)
           inside += a.px[i] != b.px[i];
         else
           ASSERT_EQ(a.px[i], b.px[i]) << "outside the region at " << x << "," << y;
@@ -241,17 +304,22 @@ TEST_F(Viewer, ConcurrentEditsAreSerialised) {
 }
 
 TEST_F(Viewer, ARequestStopsTheRunningPreview) {
+  // The preview of the scale-1 sloth from level 2 takes about 0.3 s: the
+  // requests below come while it refines.
   auto r = client().Post("/api/reset", "", "application/json");
   ASSERT_TRUE(r);
   ASSERT_EQ(r->status, 200);
+  auto cmp = client().Post("/api/compare", "", "application/json");
+  ASSERT_TRUE(cmp);
+  EXPECT_EQ(cmp->status, 400);
+  EXPECT_NE(cmp->body.find("still refining"), std::string::npos) << cmp->body;
   auto e = client().Post("/api/edit", R"({"op": "intensify", "classes": ["heart"], "factor": 2})", "application/json");
   ASSERT_TRUE(e);
   ASSERT_EQ(e->status, 200) << e->body;
   const json s = state();
   EXPECT_EQ(s["progress"]["running"], false);
-  // Either the preview had finished, or the edit stopped it.
-  const std::string by = s["progress"]["stopped_by"].get<std::string>();
-  EXPECT_TRUE(by == "interrupted" || by == "level 0") << by;
+  EXPECT_EQ(s["progress"]["stopped_by"], "interrupted");
+  EXPECT_LT(s["progress"]["fraction"].get<double>(), 1.0);
   // A refinement to the full data afterwards is a valid edit.
   auto f = client().Post("/api/edit", R"({"op": "refine"})", "application/json");
   ASSERT_TRUE(f);

@@ -76,7 +76,7 @@ def main():
                       "return Array.from(c.getContext('2d').getImageData(0, 0, c.width, c.height).data);")
 
         before = pixels()
-        # Drag rows 68..131 across the whole width.
+        # Drag columns 10..109, rows 68..131.
         canvas = driver.find_element(By.ID, "image")
         scale = js("return window.vplane.scale")
         w, h = canvas.size["width"], canvas.size["height"]
@@ -84,10 +84,10 @@ def main():
         def at(px, py):  # offsets from the element's centre, as WebDriver takes them
             return int((px + 0.5) * scale - w / 2), int((py + 0.5) * scale - h / 2)
 
-        ActionChains(driver).move_to_element_with_offset(canvas, *at(0, 68)).click_and_hold() \
-            .move_to_element_with_offset(canvas, *at(127, 131)).release().perform()
+        ActionChains(driver).move_to_element_with_offset(canvas, *at(10, 68)).click_and_hold() \
+            .move_to_element_with_offset(canvas, *at(109, 131)).release().perform()
         region = driver.find_element(By.ID, "region").text
-        check(region == "[0, 68, 128, 132)", "dragged region " + region)
+        check(region == "[10, 68, 110, 132)", "dragged region " + region)
         for name in ("skin", "fat", "soft"):
             driver.find_element(By.CSS_SELECTOR, f".cls[value={name}]").click()
         js("const f = document.getElementById('factor'); f.value = 0; f.dispatchEvent(new Event('input'));")
@@ -101,9 +101,12 @@ def main():
         check(int(cells.get("cells written", "0")) > 0, "cells written shown: " + cells.get("cells written", "-"))
         check("rays continued" in cells and "error bound (largest pixel)" in cells, "rays continued and error bound shown")
         after = pixels()
-        row = 128 * 4
-        outside = sum(1 for i in range(len(before)) if before[i] != after[i] and not (68 * row <= i < 132 * row))
-        inside = sum(1 for i in range(68 * row, 132 * row) if before[i] != after[i])
+        def in_region(i):
+            x, y = (i // 4) % 128, (i // 4) // 128
+            return 10 <= x < 110 and 68 <= y < 132
+
+        outside = sum(1 for i in range(len(before)) if before[i] != after[i] and not in_region(i))
+        inside = sum(1 for i in range(len(before)) if before[i] != after[i] and in_region(i))
         check(outside == 0, f"image unchanged outside the region ({outside} values changed)")
         check(inside > 1000, f"image changed inside the region ({inside} values)")
 

@@ -80,6 +80,9 @@ int cmd_serve(harness::Args& args) {
           std::fprintf(stderr, "serve: read %s\n", file.c_str());
           src.name = std::filesystem::path(file).filename().string();
           src.volume_json = std::filesystem::absolute(file).lexically_normal().string();
+          if (const std::string grid = args.get_or("grid", "density"); grid != "density")
+            src.protocol_problem = "the session's volume is grid '" + grid + "' of " + file +
+                                   ", and a protocol reads a file's 'density' grid: no protocol to download";
         }
         std::fprintf(stderr, "serve: building the scene (levels 0..%d)\n", levels);
         session = std::make_unique<Session>(std::move(src));

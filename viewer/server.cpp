@@ -72,6 +72,45 @@ int serve(const std::function<Session&()>& make, const ServeOptions& options) {
     throw datasets::InputError("serve", "cannot listen on " + options.host + ":" + std::to_string(port) +
                                             " (in use, or not an address of this machine)");
   }
+  // Who may ask: the Host must be this server's address (a page on another
+  // site that renamed itself to 127.0.0.1 by DNS gets no answer), a POST
+  // must come from this page (Origin, when the browser sends one) with a
+  // JSON body (which a cross-site form cannot send without asking first),
+  // and a body must say its length (a chunked one would not be bounded).
+  const auto loopback = [](const std::string& h) { return h == "127.0.0.1" || h == "localhost" || h == "::1"; };
+  const std::string port_text = std::to_string(port);
+  const bool local_only = loopback(options.host);
+  auto host_ok = [&](const std::string& h) {
+    const auto colon = h.rfind(':');
+    if (colon == std::string::npos || h.substr(colon + 1) != port_text) return false;
+    std::string name = h.substr(0, colon);
+    if (name.size() > 1 && name.front() == '[' && name.back() == ']') name = name.substr(1, name.size() - 2);
+    return !local_only || loopback(name);
+  };
+  svr.set_pre_routing_handler([&](const httplib::Request& req, httplib::Response& res) {
+    if (req.has_header("Transfer-Encoding")) {
+      send_error(res, 411, "request: a body must come with its Content-Length (no chunked transfer)");
+      return httplib::Server::HandlerResponse::Handled;
+    }
+    const std::string host = req.get_header_value("Host");
+    if (!host_ok(host)) {
+      send_error(res, 403, "request: refused: Host '" + host.substr(0, 100) + "' is not this server's address");
+      return httplib::Server::HandlerResponse::Handled;
+    }
+    if (req.method == "POST") {
+      const std::string origin = req.get_header_value("Origin");
+      if (!origin.empty() && origin != "http://" + host) {
+        send_error(res, 403, "request: refused: a request from another site (" + origin.substr(0, 100) + ")");
+        return httplib::Server::HandlerResponse::Handled;
+      }
+      const std::string type = req.get_header_value("Content-Type");
+      if (type.rfind("application/json", 0) != 0) {
+        send_error(res, 415, "request: the body must be application/json");
+        return httplib::Server::HandlerResponse::Handled;
+      }
+    }
+    return httplib::Server::HandlerResponse::Unhandled;
+  });
   Session& session = make();
   svr.set_payload_max_length(options.max_body);
   svr.set_read_timeout(10, 0);

@@ -31,10 +31,10 @@ json parse_body(const std::string& body) {
   json j;
   try {
     j = json::parse(body);
-  } catch (const json::parse_error& e) {
+  } catch (const json::exception& e) {  // syntax, or a number out of range (1e400)
     const std::string m = e.what();
-    const auto k = m.find("]: ");
-    refuse("not valid JSON: " + (k == std::string::npos ? m : m.substr(k + 3)));
+    const auto k = m.find("] ");
+    refuse("not valid JSON: " + (k == std::string::npos ? m : m.substr(k + 2)));
   }
   if (!j.is_object()) refuse("the body must be a JSON object");
   return j;
@@ -83,7 +83,7 @@ Session::~Session() { halt(); }
 json Session::protocol_for(const Settings& s, const std::vector<json>& steps) const {
   json p = {{"volume", source_.volume_json},
             {"camera", s.camera},
-            {"rate", s.rate},
+            {"rate", s.rate_json},
             {"methods", json::array({std::string(engine::method_name(s.method))})},
             {"runs", 1},
             {"steps", json::array()}};
@@ -93,41 +93,60 @@ json Session::protocol_for(const Settings& s, const std::vector<json>& steps) co
   return p;
 }
 
-void Session::start(const Settings& s) {
+void Session::start(const Settings& requested) {
   // Everything that can fail first, into locals: a refused configuration
   // leaves the running one as it is.
   harness::Protocol p;
   try {
-    p = harness::parse_protocol(protocol_for(s, {}).dump(), "request");
+    p = harness::parse_protocol(protocol_for(requested, {}).dump(), "request");
   } catch (const datasets::InputError& e) {
     rethrow_for_request(e);
   }
+  Settings s = requested;
+  s.rate = p.plane.rate;
+  s.rate_json = s.rate;
   const engine::Camera camera = harness::make_camera(p.camera, *source_.volume, "request");
+  // The viewer holds up to three structures of the image at once (the
+  // renderer, the state before an edit for undo, and an exact renderer to
+  // compare with), more than check_memory's one: images are capped instead.
+  if (double(camera.width()) * camera.height() > double(max_pixels))
+    refuse("the viewer shows at most " + std::to_string(max_pixels) + " pixels (2048 x 2048), not " +
+           std::to_string(camera.width()) + " x " + std::to_string(camera.height()));
   const int top = pyramid_.levels() - 1;
   std::vector<engine::LevelSpec> levels;
   // Each level's octree leaves as wide in the volume as level 0's (as
   // `vplane progressive`), so that the first image skips empty space as finely.
   for (int l = 0; l <= top; ++l)
     levels.push_back({pyramid_.level(l), 1 << l, "L" + std::to_string(l), std::max(2, p.scene.brick >> l)});
-  auto scene = std::make_unique<engine::Scene>(camera, std::move(levels), source_.tf, p.scene);
-  harness::check_memory(*scene, s.method, p.plane, engine::Keep::all, "request");
-  engine::SceneState st;
-  st.base = top;
-  engine::RendererOptions ro;
-  ro.plane = p.plane;
-  auto renderer = engine::make_renderer(s.method, *scene, st, ro);
+  std::unique_ptr<engine::Scene> scene;
+  std::unique_ptr<engine::Renderer> renderer;
+  try {
+    scene = std::make_unique<engine::Scene>(camera, std::move(levels), source_.tf, p.scene);
+    harness::check_memory(*scene, s.method, p.plane, engine::Keep::all, "request");
+    engine::SceneState st;
+    st.base = top;
+    engine::RendererOptions ro;
+    ro.plane = p.plane;
+    renderer = engine::make_renderer(s.method, *scene, st, ro);
+  } catch (const std::invalid_argument& e) {
+    refuse(e.what());
+  }
 
   halt();
+  applied_.clear();  // the renderers kept for undo refer to the old scene: first
   renderer_ = std::move(renderer);
-  scene_ = std::move(scene);
-  settings_ = s;
-  applied_.clear();
   {
     std::lock_guard<std::mutex> lock(published_);
+    scene_ = std::move(scene);
+    settings_ = s;
+    width_ = scene_->width();
+    height_ = scene_->height();
     last_ = nullptr;
     comparison_ = nullptr;
     diff_ = {};
     edits_ = json::array();
+    steps_.clear();
+    can_undo_ = false;
     progress_ = {{"running", true}, {"level", top}, {"levels", top}, {"fraction", 0.0}};
   }
   stop_ = false;
@@ -207,11 +226,33 @@ json Session::bound_of(const engine::Renderer& r) const {
   return {{"rounding", rounding}, {"slack", slack}, {"max", rounding + slack}};
 }
 
+// After a change to the applied edits: what the page lists (the last
+// `listed` of them), whether undo can go back, the protocol's steps.
+void Session::publish_edits() {
+  json list = json::array();
+  const std::size_t from = applied_.size() > listed ? applied_.size() - listed : 0;
+  for (std::size_t k = from; k < applied_.size(); ++k) list.push_back(applied_[k].result);
+  std::vector<json> steps;
+  for (const Applied& a : applied_)
+    if (a.step["op"] != "refine") steps.push_back(a.step);
+  std::lock_guard<std::mutex> pl(published_);
+  edits_ = std::move(list);
+  edit_count_ = applied_.size();
+  steps_ = std::move(steps);
+  can_undo_ = !applied_.empty() && applied_.back().before != nullptr;
+  last_ = applied_.empty() ? json(nullptr) : applied_.back().result;
+  comparison_ = nullptr;
+  diff_ = {};
+  if (progress_.value("running", false)) {
+    progress_["running"] = false;
+    progress_["stopped_by"] = "interrupted";
+  }
+}
+
 json Session::edit(const std::string& body) {
   std::lock_guard<std::mutex> lock(requests_);
   json step = parse_body(body);
   if (step.contains("name")) refuse("\"name\" is the server's to give");
-  const std::string op = step.value("op", std::string());
   step["name"] = "edit";
   harness::Protocol p;
   std::vector<harness::ResolvedStep> rs;
@@ -225,6 +266,7 @@ json Session::edit(const std::string& body) {
     rethrow_for_request(e);
   }
   const harness::ResolvedStep& r = rs.back();
+  const std::string op = r.step->op;  // as the protocol read it
   step["name"] = op + std::to_string(next_name_);
 
   halt();
@@ -239,6 +281,10 @@ json Session::edit(const std::string& body) {
   } catch (const std::invalid_argument& e) {
     renderer_ = std::move(before);  // nothing changed
     refuse(e.what());
+  } catch (...) {
+    renderer_ = std::move(before);  // whatever failed (memory, say), the state before
+    publish(*renderer_, nullptr);
+    throw;
   }
   const double s = seconds(Clock::now() - t0);
   ++next_name_;
@@ -247,24 +293,16 @@ json Session::edit(const std::string& body) {
                  {"seconds", s}, {"counters", counters_json(c)}, {"bound", bound_of(*renderer_)}};
   // Undo: the state before, within a depth and a byte budget (oldest go first).
   applied_.push_back({step, result, std::move(before)});
-  std::size_t bytes = 0;
-  for (const Applied& a : applied_) bytes += a.before ? a.before->bytes().total() : 0;
-  for (std::size_t k = 0; k + 1 < applied_.size() && (applied_.size() - k > undo_depth || bytes > undo_bytes); ++k) {
+  std::size_t bytes = 0, kept = 0;
+  for (const Applied& a : applied_)
+    if (a.before) bytes += a.before->bytes().total(), ++kept;
+  for (std::size_t k = 0; k + 1 < applied_.size() && (kept > undo_depth || bytes > undo_bytes); ++k) {
     if (!applied_[k].before) continue;
     bytes -= applied_[k].before->bytes().total();
+    --kept;
     applied_[k].before.reset();
   }
-  {
-    std::lock_guard<std::mutex> pl(published_);
-    last_ = result;
-    comparison_ = nullptr;
-    diff_ = {};
-    edits_.push_back(result);
-    if (progress_.value("running", false)) {
-      progress_["running"] = false;
-      progress_["stopped_by"] = "interrupted";
-    }
-  }
+  publish_edits();
   publish(*renderer_, nullptr);
   return result;
 }
@@ -278,17 +316,7 @@ json Session::undo() {
   renderer_ = std::move(applied_.back().before);
   const json undone = applied_.back().result;
   applied_.pop_back();
-  {
-    std::lock_guard<std::mutex> pl(published_);
-    if (!edits_.empty()) edits_.erase(edits_.end() - 1);
-    last_ = nullptr;
-    comparison_ = nullptr;
-    diff_ = {};
-    if (progress_.value("running", false)) {
-      progress_["running"] = false;
-      progress_["stopped_by"] = "interrupted";
-    }
-  }
+  publish_edits();
   publish(*renderer_, nullptr);
   return {{"undone", undone["name"]}};
 }
@@ -313,10 +341,7 @@ json Session::configure(const std::string& body) {
       refuse("method must be vp, sb, sb-array or exact, not '" + j["method"].dump() + "'");
     s.method = *m;
   }
-  if (j.contains("rate")) {
-    if (!j["rate"].is_number_integer()) refuse("\"rate\" must be an integer");
-    s.rate = j["rate"].get<int>();
-  }
+  if (j.contains("rate")) s.rate_json = j["rate"];  // checked as a protocol's "rate"
   if (j.contains("camera")) s.camera = j["camera"];
   start(s);  // validates everything (as a protocol) before it changes anything
   return {{"configured", true}};
@@ -324,6 +349,11 @@ json Session::configure(const std::string& body) {
 
 json Session::compare() {
   std::lock_guard<std::mutex> lock(requests_);
+  {
+    std::lock_guard<std::mutex> pl(published_);
+    if (progress_.value("running", false))
+      refuse("the preview is still refining: compare once it has finished (or an edit has stopped it)");
+  }
   halt();
   engine::SceneState st;
   st.base = 0;
@@ -345,7 +375,7 @@ json Session::compare() {
   }
   json outside = nullptr;
   if (complete && settings_.method == engine::Method::vp) {
-    const int w = scene_->width(), h = scene_->height();
+    const int w = width_, h = height_;
     const double slack = bound["slack"].get<double>() + 1e-6;
     std::vector<long long> per_row(static_cast<std::size_t>(h), 0);
     tbb::parallel_for(0, h, [&](int y) {
@@ -369,7 +399,7 @@ json Session::compare() {
                  {"outside_bound", outside},
                  {"at_full_data", complete}};
   Picture d;
-  d.png = harness::png_over_black(scene_->width(), scene_->height(), harness::error_image(shown, truth, 16.0f));
+  d.png = harness::png_over_black(width_, height_, harness::error_image(shown, truth, 16.0f));
   {
     std::lock_guard<std::mutex> pl(published_);
     d.version = ++version_;
@@ -389,8 +419,8 @@ json Session::state() const {
   std::lock_guard<std::mutex> lock(published_);
   return {{"volume", source_.name},
           {"dims", {d.x, d.y, d.z}},
-          {"width", scene_ ? scene_->width() : 0},
-          {"height", scene_ ? scene_->height() : 0},
+          {"width", width_},
+          {"height", height_},
           {"classes", classes},
           {"method", engine::method_name(settings_.method)},
           {"rate", settings_.rate},
@@ -400,7 +430,8 @@ json Session::state() const {
           {"last", last_},
           {"comparison", comparison_},
           {"edits", edits_},
-          {"can_undo", !edits_.empty()},
+          {"edit_count", edit_count_},
+          {"can_undo", can_undo_},
           {"version", image_.version},
           {"diff_version", diff_.version}};
 }
@@ -416,11 +447,9 @@ Picture Session::diff() const {
 }
 
 std::string Session::protocol_json() const {
-  std::lock_guard<std::mutex> lock(requests_);
-  std::vector<json> steps;
-  for (const Applied& a : applied_)
-    if (a.step["op"] != "refine") steps.push_back(a.step);
-  json p = protocol_for(settings_, steps);
+  std::lock_guard<std::mutex> lock(published_);
+  if (!source_.protocol_problem.empty()) refuse(source_.protocol_problem);
+  json p = protocol_for(settings_, steps_);
   p["out"] = "session";
   return p.dump(2) + "\n";
 }

@@ -46,6 +46,9 @@ struct Source {
   nlohmann::json volume_json;  // the protocol's "volume": an absolute file name or {"phantom": ...}
   std::optional<std::string> tf_file;  // absolute; none = the sloth's default
   int levels = 3;              // the preview's first image: pyramid level `levels`
+  // Why a protocol cannot name this volume (a .vdb grid other than
+  // "density"): the session then has no protocol to download.
+  std::string protocol_problem;
 };
 
 // An image as the page gets it: PNG bytes, RGB over black.
@@ -93,8 +96,11 @@ class Session {
   struct Settings {
     engine::Method method = engine::Method::vp;
     int rate = 8;
+    nlohmann::json rate_json = 8;  // as requested, checked as a protocol's
     nlohmann::json camera = "ortho-z";
   };
+  static constexpr long long max_pixels = 2048LL * 2048LL;
+  static constexpr std::size_t listed = 50;  // edits the page's state lists
   struct Applied {
     nlohmann::json step;    // as validated, named
     nlohmann::json result;  // what the page showed for it
@@ -102,15 +108,19 @@ class Session {
   };
 
   nlohmann::json protocol_for(const Settings& s, const std::vector<nlohmann::json>& steps) const;
-  void start(const Settings& s);  // new scene and renderer, preview started; throws InputError
+  void start(const Settings& requested);  // new scene and renderer, preview started; throws InputError
   void halt();                    // stops the preview, waits for it
   void publish(const engine::Renderer& r, const nlohmann::json& progress);
+  void publish_edits();
   nlohmann::json bound_of(const engine::Renderer& r) const;
 
   Source source_;
   octree::Pyramid pyramid_;
+  // Written under both mutexes (start() holds requests_ and takes
+  // published_), so that either one is enough to read them.
   Settings settings_;
   std::unique_ptr<engine::Scene> scene_;
+  int width_ = 0, height_ = 0;
   std::unique_ptr<engine::Renderer> renderer_;
   std::vector<Applied> applied_;
   std::size_t next_name_ = 1;
@@ -124,6 +134,9 @@ class Session {
   nlohmann::json progress_ = nlohmann::json::object();
   nlohmann::json last_ = nullptr, comparison_ = nullptr;
   nlohmann::json edits_ = nlohmann::json::array();
+  std::vector<nlohmann::json> steps_;  // the protocol's edit steps
+  std::size_t edit_count_ = 0;
+  bool can_undo_ = false;
   std::uint64_t version_ = 0;
 };
 
