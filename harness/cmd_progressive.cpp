@@ -142,12 +142,10 @@ int cmd_progressive(Args& args) {
     return 0;
   }
   // The volume: a file or a phantom.
-  std::string file;
-  if (auto v = args.get("volume")) file = *v;
-  if (args.positional().size() == 1 && file.empty()) file = args.positional()[0];
+  const std::string expects = "expects one volume: a file (--volume FILE) or --phantom KIND";
+  const std::string file = volume_argument(args, expects);
   const bool phantom = args.get("phantom").has_value();
-  if ((file.empty() && !phantom) || (!file.empty() && phantom) || args.positional().size() > (file.empty() || args.get("volume") ? 0u : 1u))
-    throw datasets::InputError(args.command(), "expects one volume: a file (--volume FILE) or --phantom KIND");
+  if (file.empty() == !phantom) throw datasets::InputError(args.command(), expects);
   if (args.get("scale") && !phantom) throw datasets::InputError(args.command(), "--scale goes with --phantom");
   const std::string out = args.require("out");
   const std::vector<engine::Method> methods = parse_methods(args.get_or("method", "vp"), args.command());

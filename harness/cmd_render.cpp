@@ -66,11 +66,9 @@ int cmd_render(Args& args) {
         "it, measures that error and says whether the target was met.\n");
     return 0;
   }
-  std::string file;
-  if (auto v = args.get("volume")) file = *v;
-  if (args.positional().size() == 1 && file.empty()) file = args.positional()[0];
-  if (file.empty() || args.positional().size() > (args.get("volume") ? 0u : 1u))
-    throw datasets::InputError(args.command(), "expects one volume file (--volume FILE)");
+  const std::string expects = "expects one volume file (--volume FILE)";
+  const std::string file = volume_argument(args, expects);
+  if (file.empty()) throw datasets::InputError(args.command(), expects);
   const std::string out = args.require("out");
   const std::string mname = args.get_or("method", "exact");
   const auto method = engine::method_from_name(mname);

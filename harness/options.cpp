@@ -128,4 +128,13 @@ engine::PlaneConfig plane_config_from(const Args& a) {
   return pc;
 }
 
+std::string volume_argument(const Args& args, const std::string& expects) {
+  std::string file;
+  if (auto v = args.get("volume")) file = *v;
+  if (args.positional().size() == 1 && file.empty()) file = args.positional()[0];
+  if (args.positional().size() > (args.get("volume") || file.empty() ? 0u : 1u))
+    throw datasets::InputError(args.command(), expects);
+  return file;
+}
+
 }  // namespace vplane::harness

@@ -15,6 +15,11 @@
 
 namespace vplane::harness {
 
+// The volume file a command was given, by --volume FILE or as its one
+// positional argument; empty when neither. More than one is
+// InputError(command, expects), the caller's message.
+std::string volume_argument(const Args& args, const std::string& expects);
+
 std::vector<std::string> scene_option_names();  // camera, size, view, ... step, termination, brick
 std::vector<std::string> plane_option_names();  // rate, layout, policy, path
 

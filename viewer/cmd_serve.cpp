@@ -9,6 +9,7 @@
 #include "datasets/phantom.h"
 #include "datasets/volume_io.h"
 #include "harness/interrupt.h"
+#include "harness/options.h"
 #include "viewer/server.h"
 
 namespace vplane::viewer {
@@ -27,11 +28,9 @@ int cmd_serve(harness::Args& args) {
         "address on stdout; stops on Ctrl-C.\n");
     return 0;
   }
-  std::string file;
-  if (auto v = args.get("volume")) file = *v;
-  if (args.positional().size() == 1 && file.empty()) file = args.positional()[0];
-  if (args.positional().size() > (file.empty() || args.get("volume") ? 0u : 1u) || (!file.empty() && args.get("phantom")))
-    throw datasets::InputError(args.command(), "expects one volume: a file (--volume FILE) or --phantom KIND");
+  const std::string expects = "expects one volume: a file (--volume FILE) or --phantom KIND";
+  const std::string file = harness::volume_argument(args, expects);
+  if (!file.empty() && args.get("phantom")) throw datasets::InputError(args.command(), expects);
   if (args.get("scale") && file.empty() == false) throw datasets::InputError(args.command(), "--scale goes with --phantom");
   const int port = static_cast<int>(args.get_int("port", 8080, 0, 65535));
   const int levels = static_cast<int>(args.get_int("levels", 3, 0, 6));
