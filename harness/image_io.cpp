@@ -23,17 +23,25 @@ std::unique_ptr<OIIO::ImageOutput> image_output(const std::string& path) {
   return out;
 }
 
+// The first `channels` channels of every pixel, clamped to [0, 1],
+// non-finite values as 0 (premultiplied colour: RGB is the image over black).
+std::vector<float> clamped(int width, int height, const std::vector<glm::vec4>& rgba, int channels) {
+  std::vector<float> px(static_cast<std::size_t>(width) * height * static_cast<std::size_t>(channels));
+  const auto n = static_cast<std::size_t>(channels);
+  for (std::size_t i = 0; i < rgba.size() && i * n < px.size(); ++i)
+    for (std::size_t c = 0; c < n; ++c) {
+      const float v = rgba[i][static_cast<int>(c)];
+      px[i * n + c] = std::isfinite(v) ? std::clamp(v, 0.0f, 1.0f) : 0.0f;
+    }
+  return px;
+}
+
 }  // namespace
 
 void check_image_name(const std::string& path) { image_output(path); }
 
 void write_image(const std::string& path, int width, int height, const std::vector<glm::vec4>& rgba) {
-  std::vector<float> px(static_cast<std::size_t>(width) * height * 4);
-  for (std::size_t i = 0; i < rgba.size() && i * 4 < px.size(); ++i)
-    for (int c = 0; c < 4; ++c) {
-      const float v = rgba[i][c];
-      px[i * 4 + static_cast<std::size_t>(c)] = std::isfinite(v) ? std::clamp(v, 0.0f, 1.0f) : 0.0f;
-    }
+  const std::vector<float> px = clamped(width, height, rgba, 4);
   // The format comes from the final name; the bytes go to the temporary.
   auto out = image_output(path);
   datasets::write_path_atomically(path, [&](const std::string& temp) {
@@ -52,21 +60,15 @@ std::string png_over_black(int width, int height, const std::vector<glm::vec4>& 
   if (rgba.size() != static_cast<std::size_t>(width) * static_cast<std::size_t>(height))
     throw std::invalid_argument("png: " + std::to_string(rgba.size()) + " pixels for a " + std::to_string(width) + "x" +
                                 std::to_string(height) + " image");
-  std::vector<unsigned char> px(rgba.size() * 3);
-  for (std::size_t i = 0; i < rgba.size(); ++i)
-    for (int c = 0; c < 3; ++c) {
-      // Premultiplied colour is the colour over black.
-      const float v = rgba[i][c];
-      px[i * 3 + static_cast<std::size_t>(c)] =
-          static_cast<unsigned char>(std::lround((std::isfinite(v) ? std::clamp(v, 0.0f, 1.0f) : 0.0f) * 255.0f));
-    }
+  // The same conversion to 8 bits as write_image's PNGs (OpenImageIO's).
+  const std::vector<float> px = clamped(width, height, rgba, 3);
   std::vector<unsigned char> bytes;
   OIIO::Filesystem::IOVecOutput proxy(bytes);
   auto out = OIIO::ImageOutput::create("image.png", &proxy);
   if (!out) throw std::runtime_error("png: OpenImageIO has no PNG writer");
   OIIO::ImageSpec spec(width, height, 3, OIIO::TypeDesc::UINT8);
   spec.attribute("Software", "vplane");
-  if (!out->open("image.png", spec) || !out->write_image(OIIO::TypeDesc::UINT8, px.data()) || !out->close())
+  if (!out->open("image.png", spec) || !out->write_image(OIIO::TypeDesc::FLOAT, px.data()) || !out->close())
     throw std::runtime_error("png: " + out->geterror());
   return std::string(bytes.begin(), bytes.end());
 }

@@ -70,13 +70,6 @@ long long count_outside(const engine::Scene& scene, const std::vector<glm::vec4>
   return n;
 }
 
-long long count_outside_bound(const engine::Scene& scene, const engine::SceneState& state,
-                              const std::vector<glm::vec4>& vp, const std::vector<glm::vec4>& exact, int cells) {
-  return count_outside(scene, vp, exact, cells, [&](int x, int y, std::vector<engine::Sample>& s) {
-    engine::Counters c;
-    scene.walk(state, x, y, 0, 0.0, s, c);
-  });
-}
 
 // The same for splat-vp at one ray point per pixel, from the exact splat's
 // samples.
@@ -92,6 +85,14 @@ long long count_outside_bound_splat(const engine::Scene& scene, const engine::Sc
 }
 
 }  // namespace
+
+long long count_outside_bound(const engine::Scene& scene, const engine::SceneState& state,
+                              const std::vector<glm::vec4>& vp, const std::vector<glm::vec4>& exact, int cells) {
+  return count_outside(scene, vp, exact, cells, [&](int x, int y, std::vector<engine::Sample>& s) {
+    engine::Counters c;
+    scene.walk(state, x, y, 0, 0.0, s, c);
+  });
+}
 
 double MethodStep::median() const { return seconds.empty() ? 0.0 : harness::median(seconds); }
 double MethodStep::min() const { return seconds.empty() ? 0.0 : *std::min_element(seconds.begin(), seconds.end()); }

@@ -58,6 +58,13 @@ struct RunOptions {
 // InputError for bad input before anything is written.
 ProtocolRun run_protocol(const Protocol& p, const RunOptions& options);
 
+// Pixels of a vp image outside the carry policy's bound of the exact image
+// of `state` (colour TV / 2N + half an 8-bit step, alpha 1/2N, plus T_stop
+// and 1/N when rays stop early), N = `cells`: the check behind
+// MethodStep::outside_bound, also the viewer's.
+long long count_outside_bound(const engine::Scene& scene, const engine::SceneState& state,
+                              const std::vector<glm::vec4>& vp, const std::vector<glm::vec4>& exact, int cells);
+
 // steps.csv rows (the header first) and the steps.md table.
 std::string steps_csv(const ProtocolRun& run);
 std::string steps_markdown(const Protocol& p, const ProtocolRun& run);

@@ -3,7 +3,6 @@
 #include <cstdio>
 #include <filesystem>
 #include <memory>
-#include <optional>
 
 #include "datasets/error.h"
 #include "datasets/phantom.h"
@@ -31,16 +30,15 @@ int cmd_serve(harness::Args& args) {
   const std::string expects = "expects one volume: a file (--volume FILE) or --phantom KIND";
   const std::string file = harness::volume_argument(args, expects);
   if (!file.empty() && args.get("phantom")) throw datasets::InputError(args.command(), expects);
-  if (args.get("scale") && file.empty() == false) throw datasets::InputError(args.command(), "--scale goes with --phantom");
+  if (args.get("scale") && !file.empty()) throw datasets::InputError(args.command(), "--scale goes with --phantom");
   const int port = static_cast<int>(args.get_int("port", 8080, 0, 65535));
   const int levels = static_cast<int>(args.get_int("levels", 3, 0, 6));
   const std::string host = args.get_or("host", "127.0.0.1");
-  std::optional<datasets::PhantomKind> kind;
+  const std::string phantom = args.get_or("phantom", "sloth");  // when no file
   datasets::PhantomOptions po;
   if (file.empty()) {
-    const std::string name = args.get_or("phantom", "sloth");
-    kind = datasets::phantom_kind_from_name(name);
-    if (!kind) throw datasets::InputError(args.command(), "--phantom: unknown kind '" + name + "'");
+    const auto kind = datasets::phantom_kind_from_name(phantom);
+    if (!kind) throw datasets::InputError(args.command(), "--phantom: unknown kind '" + phantom + "'");
     po.kind = *kind;
     po.scale = static_cast<int>(args.get_int("scale", 1, 1, 8));
     po.labels = false;
@@ -68,12 +66,11 @@ int cmd_serve(harness::Args& args) {
   so.stop = [] { return harness::interrupted(); };
   return serve(
       [&]() -> Session& {
-        if (kind) {
-          const std::string name = args.get_or("phantom", "sloth");
-          std::fprintf(stderr, "serve: making the %s phantom at scale %d\n", name.c_str(), po.scale);
+        if (file.empty()) {
+          std::fprintf(stderr, "serve: making the %s phantom at scale %d\n", phantom.c_str(), po.scale);
           src.volume = std::make_shared<const datasets::Volume>(datasets::make_phantom(po).volume);
-          src.name = "phantom " + name + " (scale " + std::to_string(po.scale) + ")";
-          src.volume_json = {{"phantom", name}, {"scale", po.scale}, {"seed", po.seed}};
+          src.name = "phantom " + phantom + " (scale " + std::to_string(po.scale) + ")";
+          src.volume_json = {{"phantom", phantom}, {"scale", po.scale}, {"seed", po.seed}};
         } else {
           src.volume = std::make_shared<const datasets::Volume>(datasets::read_volume(file, {}, args.get_or("grid", "density")));
           std::fprintf(stderr, "serve: read %s\n", file.c_str());

@@ -5,6 +5,8 @@
 #include <cmath>
 #include <exception>
 #include <stdexcept>
+#include <string_view>
+#include <utility>
 
 #include <tbb/parallel_for.h>
 
@@ -12,6 +14,7 @@
 #include "engine/progressive.h"
 #include "harness/image_io.h"
 #include "harness/protocol.h"
+#include "harness/protocol_runner.h"
 #include "harness/scene_setup.h"
 
 namespace vplane::viewer {
@@ -46,13 +49,13 @@ json parse_body(const std::string& body) {
   std::string m = e.what();
   const std::string prefix = "request: ";
   if (m.rfind(prefix, 0) == 0) m = m.substr(prefix.size());
-  for (const std::string from : {"steps[1].", "steps[1]: ", "steps[1]", "step 'edit': "}) {
-    const auto k = m.find(from);
-    if (k == std::string::npos) continue;
-    const std::string to = from == "steps[1]." ? "" : from == "steps[1]" ? "the edit" : "";
-    m.replace(k, from.size(), to);
-    break;
-  }
+  static const std::pair<const char*, const char*> names[] = {
+      {"steps[1].", ""}, {"steps[1]: ", ""}, {"steps[1]", "the edit"}, {"step 'edit': ", ""}};
+  for (const auto& [from, to] : names)
+    if (const auto k = m.find(from); k != std::string::npos) {
+      m.replace(k, std::string_view(from).size(), to);
+      break;
+    }
   refuse(m);
 }
 
@@ -243,10 +246,6 @@ void Session::publish_edits() {
   last_ = applied_.empty() ? json(nullptr) : applied_.back().result;
   comparison_ = nullptr;
   diff_ = {};
-  if (progress_.value("running", false)) {
-    progress_["running"] = false;
-    progress_["stopped_by"] = "interrupted";
-  }
 }
 
 json Session::edit(const std::string& body) {
@@ -374,23 +373,8 @@ json Session::compare() {
     complete = progress_.value("stopped_by", std::string()) == "level 0";
   }
   json outside = nullptr;
-  if (complete && settings_.method == engine::Method::vp) {
-    const int w = width_, h = height_;
-    const double slack = bound["slack"].get<double>() + 1e-6;
-    std::vector<long long> per_row(static_cast<std::size_t>(h), 0);
-    tbb::parallel_for(0, h, [&](int y) {
-      for (int x = 0; x < w; ++x) {
-        const std::size_t i = static_cast<std::size_t>(y) * w + x;
-        const double b = renderer_->rounding_bound(x, y) + slack;
-        bool out = false;
-        for (int ch = 0; ch < 4; ++ch) out = out || std::abs(double(shown[i][ch]) - double(truth[i][ch])) > b;
-        per_row[static_cast<std::size_t>(y)] += out;
-      }
-    });
-    long long n = 0;
-    for (long long v : per_row) n += v;
-    outside = n;
-  }
+  if (complete && settings_.method == engine::Method::vp)
+    outside = harness::count_outside_bound(*scene_, st, shown, truth, settings_.rate * settings_.rate);
   json result = {{"exact_seconds", s},
                  {"exact_samples", c.samples},
                  {"rmse", e.rmse},
