@@ -432,10 +432,10 @@ int cmd_peer(Args& args) {
     if (!fs::exists(file, ec)) throw datasets::InputError(file, "no such file");
     datasets::precheck_volume(file);
   }
-  if (!on_path("xvfb-run"))
-    throw datasets::InputError(cmd, "xvfb-run is not installed (Debian xvfb; harness/run peer installs it)");
   if (!runs_ok({python, "-c", "import vtk, numpy"}))
     throw datasets::InputError(cmd, python + " cannot import vtk and numpy (Debian python3-vtk9; harness/run peer installs it)");
+  if (!on_path("xvfb-run"))
+    throw datasets::InputError(cmd, "xvfb-run is not installed (Debian xvfb; harness/run peer installs it)");
 
   // The volume and transfer function.
   std::shared_ptr<const datasets::Volume> vol;
