@@ -320,32 +320,48 @@ void TransferFunction::build_lut() {
     for (std::size_t k = 1; k < p.size(); ++k) segments_.push_back({p[k - 1].x, p[k - 1].y, ramp_slope(p[k - 1], p[k])});
     segments_.push_back({p.back().x, p.back().y, 0.0});
   }
-  if (segments_.size() >= (std::size_t{1} << 24)) {
+  if (segments_.size() >= (std::size_t{1} << 23)) {
     segments_.clear();
-    return;  // entries keep 24 bits of segment
+    return;  // entries keep 23 bits of segment (the top bit marks a split bin)
   }
+  // The entry of a value's class and ramp segment, as classify() and
+  // ramp_at() find them.
+  auto entry_at = [&](float v) -> std::uint32_t {
+    const int id = classify(v);
+    if (id < 0) return 0;
+    const auto& p = classes_[static_cast<std::size_t>(id)].opacity;
+    std::size_t seg = first[static_cast<std::size_t>(id)];
+    if (!p.empty() && v > p.front().x)
+      seg += v >= p.back().x ? p.size()
+                             : static_cast<std::size_t>(std::upper_bound(p.begin(), p.end(), v,
+                                                                         [](float value, const glm::vec2& q) {
+                                                                           return value < q.x;
+                                                                         }) -
+                                                        p.begin());
+    return static_cast<std::uint32_t>(id + 1) | static_cast<std::uint32_t>(seg) << 8;
+  };
   lut_.assign(bins, lut_ambiguous);
+  splits_.clear();
   const double w = (hi - lo) / double(bins);
   for (std::size_t k = 0; k < bins; ++k) {
     const double r0 = lo + (double(k) - 1.0) * w, r1 = lo + (double(k) + 2.0) * w;
-    const auto e = std::lower_bound(edges.begin(), edges.end(), r0);
-    if (e != edges.end() && *e <= r1) continue;
-    const auto mid = static_cast<float>(lo + (double(k) + 0.5) * w);
-    const int id = classify(mid);
-    if (id < 0) {
-      lut_[k] = 0;
+    // The distinct edges in the bin's three-bin stretch: none, one (a split
+    // bin: the entries on either side of it), or more (the search).
+    auto e = std::lower_bound(edges.begin(), edges.end(), r0);
+    if (e == edges.end() || *e > r1) {
+      lut_[k] = entry_at(static_cast<float>(lo + (double(k) + 0.5) * w));
       continue;
     }
-    const auto& p = classes_[static_cast<std::size_t>(id)].opacity;
-    std::size_t seg = first[static_cast<std::size_t>(id)];
-    if (!p.empty() && mid > p.front().x)
-      seg += mid >= p.back().x ? p.size()
-                               : static_cast<std::size_t>(std::upper_bound(p.begin(), p.end(), mid,
-                                                                           [](float value, const glm::vec2& q) {
-                                                                             return value < q.x;
-                                                                           }) -
-                                                          p.begin());
-    lut_[k] = static_cast<std::uint32_t>(id + 1) | static_cast<std::uint32_t>(seg) << 8;
+    const float at = static_cast<float>(*e);
+    auto next = std::upper_bound(e, edges.end(), *e);
+    if (next != edges.end() && *next <= r1) continue;  // two edges or more: ambiguous
+    // Every value of the stretch below `at` lies in one class and segment,
+    // and so does every value from `at` on (a value exactly at an edge
+    // belongs above it: class ranges are [lo, hi), a ramp piece starts at
+    // its point, and at a ramp's first point the held value and the
+    // piece's formula agree).
+    lut_[k] = lut_split | static_cast<std::uint32_t>(splits_.size());
+    splits_.push_back({at, entry_at(std::nextafter(at, -INFINITY)), entry_at(std::nextafter(at, INFINITY))});
   }
   colours_.clear();
   for (const MaterialClass& c : classes_) colours_.push_back(c.colour);

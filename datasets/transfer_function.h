@@ -61,7 +61,11 @@ class TransferFunction {
   Sample lookup(float v) const {
     const double kb = (double(v) - lut_lo_) * lut_scale_;
     if (kb >= 0.0 && kb < double(lut_.size())) {
-      const std::uint32_t e = lut_[static_cast<std::size_t>(kb)];
+      std::uint32_t e = lut_[static_cast<std::size_t>(kb)];
+      if (e & lut_split && e != lut_ambiguous) {
+        const Split& sp = splits_[e & ~lut_split];
+        e = v < sp.at ? sp.below : sp.above;
+      }
       if (e != lut_ambiguous) {
         const std::uint32_t id1 = e & 0xffu;
         if (id1 == 0) return {-1, 0.0f, glm::vec3(0.0f)};
@@ -104,12 +108,21 @@ class TransferFunction {
   std::vector<MaterialClass> classes_;  // sorted, disjoint ranges
   std::vector<float> los_;              // classes_[i].lo, for the binary search
   // The bin table: bin k covers [lut_lo_ + k / lut_scale_, ...); an entry
-  // is (class + 1) | segment << 8 (class 0 = no class), or ambiguous (take
-  // the search). A segment is a piece of a ramp: y + (v - x) slope, the
-  // held ends with slope 0.
+  // is (class + 1) | segment << 8 (class 0 = no class); split | i, a bin
+  // with one class end or ramp point near it, whose values below
+  // splits_[i].at take one entry and the others another (MRI and CT values
+  // are whole numbers, and so are the usual points: about half of an MRI's
+  // samples fell on one); or ambiguous (take the search). A segment is a
+  // piece of a ramp: y + (v - x) slope, the held ends with slope 0.
   void build_lut();
   Sample lookup_search(float v) const;  // classify() and the ramp
   static constexpr std::uint32_t lut_ambiguous = 0xffffffffu;
+  static constexpr std::uint32_t lut_split = 0x80000000u;
+  struct Split {
+    float at;
+    std::uint32_t below, above;
+  };
+  std::vector<Split> splits_;
   struct Segment {
     double x, y, slope;
   };

@@ -354,6 +354,10 @@ TEST(TransferFunction, LookupTableAgreesWithTheSearchBitForBit) {
     }
     const float lo = tf.at(0).lo, hi = tf.at(tf.class_count() - 1).hi, span = hi - lo;
     for (int i = -1000; i <= 1001000; ++i) values.push_back(lo + span * float(i) / 1e6f);
+    // Whole and quarter numbers (an MRI's or a CT's values, and at
+    // homogeneous voxels the interpolated ones): most class ends and ramp
+    // points are whole, so these land on them (the split bins).
+    for (float v = std::floor(lo) - 8.0f; v <= hi + 8.0f; v += 0.25f) values.push_back(v);
     values.push_back(std::numeric_limits<float>::quiet_NaN());
     values.push_back(INFINITY);
     values.push_back(-INFINITY);

@@ -9,9 +9,13 @@
 // (Counters::samples); ns per sample is the render's wall time times the
 // threads over the samples, so it is comparable across thread counts.
 //   build/tests/bench_sampler --benchmark_out=results/bench_sampler.json --benchmark_out_format=json
+// VPLANE_BENCH_VOLUME=FILE renders that volume (any format `vplane info`
+// reads, its density grid) with the same transfer function instead of the
+// sloth, e.g. the MRI template of Debian's mricron-data.
 #include <benchmark/benchmark.h>
 
 #include <chrono>
+#include <cstdlib>
 #include <memory>
 #include <vector>
 
@@ -19,6 +23,7 @@
 
 #include "datasets/phantom.h"
 #include "datasets/transfer_function.h"
+#include "datasets/volume_io.h"
 #include "engine/renderer.h"
 
 using namespace vplane;
@@ -27,6 +32,8 @@ namespace {
 
 std::shared_ptr<const datasets::Volume> sloth() {
   static const auto v = [] {
+    if (const char* file = std::getenv("VPLANE_BENCH_VOLUME"); file && *file)
+      return std::make_shared<const datasets::Volume>(datasets::read_volume(file, {}, std::string("density")));
     datasets::PhantomOptions po;
     po.labels = false;
     return std::make_shared<const datasets::Volume>(datasets::make_phantom(po).volume);
