@@ -151,7 +151,7 @@ Bytes plane_bytes(const VirtualPlane* plane, const std::vector<RayEnd>& ends) {
     const PlaneBytes pb = plane->bytes();
     // "spare": held but not in use (capacity, blocks left behind by growth
     // or drops, chunk ends): part of what the plane costs.
-    b.parts = {{"cells", pb.cells}, {"samples", pb.samples}, {"index", pb.index}, {"spare", pb.spare}};
+    b.parts = {{"cells", pb.cells}, {"samples", pb.samples}, {"index", pb.index}, {"spare", pb.spare}, {"image", pb.image}};
   }
   b.parts.emplace_back("ray ends", ends.capacity() * sizeof(RayEnd));
   return b;

@@ -184,6 +184,30 @@ struct Block {
   std::uint32_t size = 0, cap = 0;
   std::uint64_t classes = 0;  // bit (class & 63) of every record held: O(1) rejection
   std::uint16_t filled = 0;
+  // sum of count x rgb over the records, per channel: the pixel's colour
+  // times 255 N, kept by every tool as counts change (so that the image is
+  // ready when a tool returns, as the other methods' images are).
+  std::uint32_t sum[3] = {0, 0, 0};
+
+  // Adds dc cells of record q's colour (dc < 0 takes them away; the sums
+  // wrap as unsigned and end where the counts say).
+  void add_colour(const SampleRecord& q, int dc) {
+    const auto d = static_cast<std::uint32_t>(dc);
+    sum[0] += d * q.rgb[0];
+    sum[1] += d * q.rgb[1];
+    sum[2] += d * q.rgb[2];
+  }
+  void recompute_colour() {
+    sum[0] = sum[1] = sum[2] = 0;
+    for (std::uint32_t j = 0; j < size; ++j) add_colour(recs()[j], recs()[j].count);
+  }
+  // Everything but the records and the capacity, into a new block.
+  void copy_header_to(Block& to) const {
+    to.size = size;
+    to.classes = classes;
+    to.filled = filled;
+    std::memcpy(to.sum, sum, sizeof sum);
+  }
 
   SampleRecord* recs() { return reinterpret_cast<SampleRecord*>(this + 1); }
   const SampleRecord* recs() const { return reinterpret_cast<const SampleRecord*>(this + 1); }
@@ -259,6 +283,7 @@ class RunPlane final : public VirtualPlane::Impl {
       if (filled < n_) c = carry() ? carry_.count_from(t, filled) : filled + paper_share(n_ - filled, q.opacity);
       q.count = static_cast<std::uint16_t>(c - filled);
       q.slot = static_cast<std::uint16_t>(c);
+      b.add_colour(q, c - filled);
       filled = c;
       b.classes |= class_bit(q.class_id);
       tr[b.size] = t;
@@ -443,9 +468,7 @@ class RunPlane final : public VirtualPlane::Impl {
       const Block* b = pixels_[i];
       if (!b) continue;
       Block* nb = c->make(b->size);
-      nb->size = b->size;
-      nb->classes = b->classes;
-      nb->filled = b->filled;
+      b->copy_header_to(*nb);
       std::memcpy(nb->recs(), b->recs(), b->size * sizeof(SampleRecord));
       std::memcpy(nb->trans(), b->trans(), b->size * sizeof(double));
       c->pixels_[i] = nb;
@@ -457,13 +480,9 @@ class RunPlane final : public VirtualPlane::Impl {
   glm::vec4 pixel(int x, int y) const override {
     const Block* b = find(x, y);
     if (!b) return glm::vec4(0.0f);
-    std::uint64_t sum[3] = {0, 0, 0};
-    const SampleRecord* r = b->recs();
-    for (std::uint32_t j = 0; j < b->size; ++j)
-      for (int ch = 0; ch < 3; ++ch) sum[ch] += std::uint64_t(r[j].count) * r[j].rgb[ch];
     const double n = n_;
-    return glm::vec4(static_cast<float>(sum[0] / (255.0 * n)), static_cast<float>(sum[1] / (255.0 * n)),
-                     static_cast<float>(sum[2] / (255.0 * n)), static_cast<float>(b->filled / n));
+    return glm::vec4(static_cast<float>(b->sum[0] / (255.0 * n)), static_cast<float>(b->sum[1] / (255.0 * n)),
+                     static_cast<float>(b->sum[2] / (255.0 * n)), static_cast<float>(b->filled / n));
   }
   bool allocated(int x, int y) const override { return find(x, y) != nullptr; }
   int filled(int x, int y) const override {
@@ -592,9 +611,7 @@ class RunPlane final : public VirtualPlane::Impl {
     if (bp && need <= bp->cap) return;
     Block* nb = make(std::max<std::size_t>(need, 1));
     if (bp) {
-      nb->size = bp->size;
-      nb->classes = bp->classes;
-      nb->filled = bp->filled;
+      bp->copy_header_to(*nb);
       std::memcpy(nb->recs(), bp->recs(), bp->size * sizeof(SampleRecord));
       std::memcpy(nb->trans(), bp->trans(), bp->size * sizeof(double));
     }
@@ -663,8 +680,7 @@ class RunPlane final : public VirtualPlane::Impl {
     }
     // A new block (or a mixed splice).
     Block* nb = make(std::max(new_size, std::size_t(src->cap)));
-    nb->classes = src->classes;
-    nb->filled = src->filled;
+    src->copy_header_to(*nb);
     const std::size_t first = ops.front().at;
     move(nb, 0, src, 0, first);
     std::memcpy(nb->trans(), src->trans(), first * sizeof(double));
@@ -732,6 +748,7 @@ class RunPlane final : public VirtualPlane::Impl {
         // A transparent sample (a reduction to 0): the prefix and so the
         // count in front are unchanged, its run is empty. (Behind the last
         // edit it falls to the unchanged-prefix exit below instead.)
+        b.add_colour(q, -int(q.count));
         if (drop_zero) continue;
         q.count = 0;
         q.slot = static_cast<std::uint16_t>(prev);
@@ -745,6 +762,7 @@ class RunPlane final : public VirtualPlane::Impl {
       // Guess: the sample keeps its count behind the new boundary in front.
       const int c = carry_.count_near(t, q.slot == fresh ? prev : prev + q.count, prev);
       if (q.slot != fresh) same += static_cast<std::size_t>(std::max(0, std::min(old_end, c) - std::max(old_begin, prev)));
+      b.add_colour(q, (c - prev) - int(q.count));  // a fresh record's count is 0
       q.count = static_cast<std::uint16_t>(c - prev);
       q.slot = static_cast<std::uint16_t>(c);
       prev = c;
@@ -758,8 +776,12 @@ class RunPlane final : public VirtualPlane::Impl {
         break;
       }
       if (c == n_) {
-        if (truncate_) {  // what lies behind is dropped
+        if (truncate_) {  // what lies behind is dropped, with the cells it held
           if (j + 1 < b.size) st.dropped_from = r[j + 1].id;
+          for (std::size_t k = j + 1; k < b.size; ++k) {
+            b.add_colour(r[k], -int(r[k].count));
+            if (r[k].slot == n_) break;  // the old net was full here: nothing behind held a cell
+          }
           break;
         }
         if (old_end == n_ && j >= last && !spliced) {
@@ -797,6 +819,8 @@ class RunPlane final : public VirtualPlane::Impl {
 
   void splice_carry(Block*& bp, std::span<const Splice> ops, EditStats& st) {
     const int old_filled = bp->filled;
+    for (const Splice& op : ops)
+      if (op.remove) bp->add_colour(bp->recs()[op.at], -int(bp->recs()[op.at].count));
     splice(bp, ops);
     bp->filled = static_cast<std::uint16_t>(old_filled);
     carry_pass<true>(bp, ops.front().at, 0, st, [](std::size_t, SampleRecord&) { return false; });
@@ -866,6 +890,8 @@ class RunPlane final : public VirtualPlane::Impl {
     }
     const int old_filled = b.filled;
     b.filled = static_cast<std::uint16_t>(c);
+    // The paper's tools move counts all over the pixel: its colour is summed again.
+    b.recompute_colour();
     st.cells_written += changed_positions(s.before, s.after, s.p0);
     if (c < old_filled) ++st.reopened;
   }
@@ -952,6 +978,11 @@ class RunPlane final : public VirtualPlane::Impl {
       prev = r[j].slot;
     }
     if (prev != b.filled) return "filled count differs from the owned cells";
+    std::uint64_t sum[3] = {0, 0, 0};
+    for (std::uint32_t j = 0; j < b.size; ++j)
+      for (int ch = 0; ch < 3; ++ch) sum[ch] += std::uint64_t(r[j].count) * r[j].rgb[ch];
+    for (int ch = 0; ch < 3; ++ch)
+      if (sum[ch] != b.sum[ch]) return "colour sum differs from the records' counts";
     return {};
   }
 

@@ -7,6 +7,7 @@
 #include <algorithm>
 #include <type_traits>
 #include <cmath>
+#include <cstring>
 #include <numeric>
 #include <stdexcept>
 
@@ -1064,24 +1065,39 @@ VirtualPlane::VirtualPlane(const PlaneConfig& c) {
     impl_ = make_run_plane(c);
   else
     impl_ = std::make_unique<PlaneT<CompactLayout>>(c);
+  image_.assign(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height), glm::vec4(0.0f));
 }
 VirtualPlane::VirtualPlane(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
+void VirtualPlane::resolve(int x, int y) {
+  image_[static_cast<std::size_t>(y) * static_cast<std::size_t>(config().width) + static_cast<std::size_t>(x)] =
+      impl_->pixel(x, y);
+}
 VirtualPlane::~VirtualPlane() = default;
 VirtualPlane::VirtualPlane(VirtualPlane&&) noexcept = default;
 VirtualPlane& VirtualPlane::operator=(VirtualPlane&&) noexcept = default;
 
 const PlaneConfig& VirtualPlane::config() const { return impl_->config; }
 const SearchPath& VirtualPlane::path() const { return impl_->path; }
-std::size_t VirtualPlane::fill(int x, int y, std::span<const Sample> s) { return impl_->fill(x, y, s); }
+// Each call on a pixel resolves it once the layout has changed it (a call
+// that throws has changed nothing).
+std::size_t VirtualPlane::fill(int x, int y, std::span<const Sample> s) {
+  const std::size_t n = impl_->fill(x, y, s);
+  resolve(x, y);
+  return n;
+}
 EditStats VirtualPlane::set_opacity(int x, int y, std::uint32_t id, double o) {
   const std::pair<std::uint32_t, double> e{id, o};
-  return impl_->set_opacities(x, y, std::span(&e, 1));
+  return set_opacities(x, y, std::span(&e, 1));
 }
 EditStats VirtualPlane::set_opacities_at(int x, int y, std::span<const std::pair<std::size_t, double>> e) {
-  return impl_->set_opacities_at(x, y, e);
+  EditStats st = impl_->set_opacities_at(x, y, e);
+  resolve(x, y);
+  return st;
 }
 EditStats VirtualPlane::set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> e) {
-  return impl_->set_opacities(x, y, e);
+  EditStats st = impl_->set_opacities(x, y, e);
+  resolve(x, y);
+  return st;
 }
 EditStats VirtualPlane::reduce(int x, int y, std::uint32_t id, double o) {
   for (const auto& r : samples(x, y))
@@ -1095,7 +1111,11 @@ EditStats VirtualPlane::intensify(int x, int y, std::uint32_t id, double o) {
       throw std::invalid_argument("virtual plane: intensify to a lower opacity");
   return set_opacity(x, y, id, o);
 }
-EditStats VirtualPlane::refine(int x, int y, std::span<const Replacement> r) { return impl_->refine(x, y, r); }
+EditStats VirtualPlane::refine(int x, int y, std::span<const Replacement> r) {
+  EditStats st = impl_->refine(x, y, r);
+  resolve(x, y);
+  return st;
+}
 // The whole-plane edit is the region edit, its reopened pixels listed.
 EditStats VirtualPlane::scale_opacity(const Selection& sel, double factor) {
   std::vector<PixelChange> changed;
@@ -1115,36 +1135,58 @@ EditStats VirtualPlane::scale_region(const Selection& sel, double factor, std::v
   const std::uint64_t folded = sel.folded ? sel.folded : fold_classes(sel.classes);
   const int x0 = std::max(sel.x0, 0), y0 = std::max(sel.y0, 0);
   const int x1 = std::min(sel.x1, c.width), y1 = std::min(sel.y1, c.height);
+  const std::size_t listed = changed.size();
   if (x0 < x1)
     for (int y = y0; y < y1; ++y) impl_->scale_row(y, x0, x1, sel, folded, factor, st, changed);
+  for (std::size_t k = listed; k < changed.size(); ++k) resolve(changed[k].x, changed[k].y);
   return st;
 }
 EditStats VirtualPlane::scale_pixel(int x, int y, const Selection& sel, double factor) {
   EditStats st;
   plane_detail::check_factor(factor);
   impl_->scale_at(x, y, sel, sel.folded ? sel.folded : fold_classes(sel.classes), factor, st);
+  resolve(x, y);
   return st;
 }
-glm::vec4 VirtualPlane::pixel(int x, int y) const { return impl_->pixel(x, y); }
-std::vector<glm::vec4> VirtualPlane::image() const {
-  std::vector<glm::vec4> img(static_cast<std::size_t>(config().width) * config().height);
-  for (int y = 0; y < config().height; ++y)
-    for (int x = 0; x < config().width; ++x) img[static_cast<std::size_t>(y) * config().width + x] = pixel(x, y);
-  return img;
+glm::vec4 VirtualPlane::pixel(int x, int y) const {
+  const PlaneConfig& c = config();
+  if (x < 0 || y < 0 || x >= c.width || y >= c.height) throw std::out_of_range("virtual plane: pixel outside the plane");
+  return image_[static_cast<std::size_t>(y) * static_cast<std::size_t>(c.width) + static_cast<std::size_t>(x)];
 }
 bool VirtualPlane::allocated(int x, int y) const { return impl_->allocated(x, y); }
 int VirtualPlane::filled(int x, int y) const { return impl_->filled(x, y); }
 double VirtualPlane::transmittance(int x, int y) const { return impl_->transmittance(x, y); }
-EditStats VirtualPlane::insert(int x, int y, std::span<const Sample> s) { return impl_->insert(x, y, s); }
+EditStats VirtualPlane::insert(int x, int y, std::span<const Sample> s) {
+  EditStats st = impl_->insert(x, y, s);
+  resolve(x, y);
+  return st;
+}
+// The samples behind a full net own no cell: the pixel's colour stays.
 EditStats VirtualPlane::drop_behind_full(int x, int y) { return impl_->drop_behind_full(x, y); }
 VirtualPlane VirtualPlane::clone() const {
   VirtualPlane v(impl_->clone());
+  v.image_ = image_;
   return v;
 }
 std::span<const SampleRecord> VirtualPlane::samples(int x, int y) const { return impl_->samples(x, y); }
 std::int64_t VirtualPlane::cell_owner(int x, int y, int c) const { return impl_->cell_owner(x, y, c); }
-PlaneBytes VirtualPlane::bytes() const { return impl_->bytes(); }
+PlaneBytes VirtualPlane::bytes() const {
+  PlaneBytes b = impl_->bytes();
+  b.image = image_.capacity() * sizeof(glm::vec4);
+  return b;
+}
 std::size_t VirtualPlane::allocated_pixels() const { return impl_->allocated_pixels(); }
-std::string VirtualPlane::validate() const { return impl_->validate(); }
+std::string VirtualPlane::validate() const {
+  if (std::string e = impl_->validate(); !e.empty()) return e;
+  const PlaneConfig& c = config();
+  for (int y = 0; y < c.height; ++y)
+    for (int x = 0; x < c.width; ++x) {
+      const glm::vec4 want = impl_->pixel(x, y);
+      const glm::vec4& have = image_[static_cast<std::size_t>(y) * static_cast<std::size_t>(c.width) + static_cast<std::size_t>(x)];
+      if (std::memcmp(&want, &have, sizeof want) != 0)
+        return "pixel (" + std::to_string(x) + ", " + std::to_string(y) + "): the kept image differs from its cells";
+    }
+  return {};
+}
 
 }  // namespace vplane::engine

@@ -145,7 +145,8 @@ struct PlaneBytes {
   std::size_t samples = 0;  // sample records
   std::size_t index = 0;    // pixel table, slot tables, bookkeeping
   std::size_t spare = 0;    // held but unused: capacity, freed blocks, chunk ends
-  std::size_t total() const { return cells + samples + index + spare; }
+  std::size_t image = 0;    // the resolved image the plane keeps (16 bytes a pixel)
+  std::size_t total() const { return cells + samples + index + spare + image; }
 };
 
 class VirtualPlane {
@@ -204,9 +205,14 @@ class VirtualPlane {
   // different threads.
   EditStats scale_region(const Selection& selection, double factor, std::vector<PixelChange>& changed);
 
-  // Pixel colour = mean of the cells' colours, alpha = filled / N.
+  // Pixel colour = mean of the cells' colours, alpha = filled / N. The
+  // plane keeps its image: every call above that changes a pixel's cells
+  // resolves that pixel before it returns (O(1) on the default layout,
+  // whose colour sums the tools keep; O(N) on the explicit nets), so that
+  // a tool's time includes the image it leaves, as the other methods'
+  // renders and edits do. pixel() and image() read it.
   glm::vec4 pixel(int x, int y) const;
-  std::vector<glm::vec4> image() const;
+  const std::vector<glm::vec4>& image() const { return image_; }
   bool allocated(int x, int y) const;
   int filled(int x, int y) const;
   // Transmittance of everything the pixel received: the product of
@@ -229,7 +235,10 @@ class VirtualPlane {
  private:
   friend struct PlaneTesting;  // engine/plane_impl.h: corrupting a pixel, to test validate()
   explicit VirtualPlane(std::unique_ptr<Impl> impl);
+  // image_[pixel] = impl_->pixel(x, y), after a call that may have changed it.
+  void resolve(int x, int y);
   std::unique_ptr<Impl> impl_;
+  std::vector<glm::vec4> image_;
 };
 
 // The colour error bound of the carry policy for one ray, per channel:
