@@ -280,7 +280,7 @@ class RunPlane final : public VirtualPlane::Impl {
       SampleRecord q = record(in[i]);
       t = absorb(t, q.opacity);
       int c = filled;
-      if (filled < n_) c = carry() ? carry_.count_from(t, filled) : filled + paper_share(n_ - filled, q.opacity);
+      if (filled < n_) c = carry() ? carry_filled(t, n_) : filled + paper_share(n_ - filled, q.opacity);
       q.count = static_cast<std::uint16_t>(c - filled);
       q.slot = static_cast<std::uint16_t>(c);
       b.add_colour(q, c - filled);
@@ -760,7 +760,10 @@ class RunPlane final : public VirtualPlane::Impl {
       const int old_end = q.slot, old_begin = q.slot - q.count;  // fresh: no old run
       const bool unchanged = !spliced && j > last && t == tr[j];
       // Guess: the sample keeps its count behind the new boundary in front.
-      const int c = carry_.count_near(t, q.slot == fresh ? prev : prev + q.count, prev);
+      // carry_filled directly (a multiply-add and a truncation, no branch):
+      // after a large edit the old counts are poor guesses for count_near's
+      // compares, whose mispredictions cost more than the arithmetic.
+      const int c = carry_filled(t, n_);
       if (q.slot != fresh) same += static_cast<std::size_t>(std::max(0, std::min(old_end, c) - std::max(old_begin, prev)));
       b.add_colour(q, (c - prev) - int(q.count));  // a fresh record's count is 0
       q.count = static_cast<std::uint16_t>(c - prev);
@@ -831,27 +834,37 @@ class RunPlane final : public VirtualPlane::Impl {
     // O(1) rejection: no record of a selected class, or none in the depth range.
     if (!(b.classes & mask) || b.size == 0) return;
     const SampleRecord* r = b.recs();
-    if (r[b.size - 1].id < sel.id_lo || r[0].id > sel.id_hi) return;
+    // The last record is far from the header (a cache miss of its own):
+    // looked at only when the depth range is bounded.
+    const bool open_lo = sel.id_lo == 0, open_hi = sel.id_hi >= max_sample_id;
+    if ((!open_lo && r[b.size - 1].id < sel.id_lo) || r[0].id > sel.id_hi) return;
     std::size_t a = sel.id_lo > r[0].id ? lower_bound(b, sel.id_lo) : 0;
-    const std::size_t end = r[b.size - 1].id <= sel.id_hi ? b.size : lower_bound(b, sel.id_hi + 1);
+    const std::size_t end = open_hi || r[b.size - 1].id <= sel.id_hi ? b.size : lower_bound(b, sel.id_hi + 1);
     // Records [a, end) are those in the depth range: only the class is left
     // to test, first on the folded mask (one shift), then exactly.
-    const bool every_class = sel.classes.none();
-    const auto takes = [&](std::uint8_t c) {
-      return ((mask >> (c & 63)) & 1) && (every_class || sel.classes[c]);
+    // The class test as bits (no branch: an MRI's classes alternate along
+    // a ray, and a branch on them mispredicted on every change).
+    std::uint64_t words[4];
+    if (sel.classes.none()) {
+      words[0] = words[1] = words[2] = words[3] = ~std::uint64_t(0);
+    } else {
+      static const std::bitset<256> word(~std::uint64_t(0));
+      for (int k = 0; k < 4; ++k) words[k] = ((sel.classes >> (64 * k)) & word).to_ullong();
+    }
+    (void)mask;  // the block's mask was tested above; the words are exact
+    const auto takes = [&](std::uint8_t c) -> bool { return (words[c >> 6] >> (c & 63)) & 1; };
+    const auto scaled = [&](const SampleRecord& q) {
+      const auto o = static_cast<float>(std::min(1.0, factor * double(q.opacity)));
+      return takes(q.class_id) ? o : q.opacity;
     };
-    const auto changes = [&](const SampleRecord& q) {
-      return takes(q.class_id) && static_cast<float>(std::min(1.0, factor * double(q.opacity))) != q.opacity;
-    };
-    while (a < end && !changes(r[a])) ++a;
+    while (a < end && scaled(r[a]) == r[a].opacity) ++a;
     if (a == end) return;
     const std::size_t last = end - 1;
     edit(bp, a, last, st, [&](std::size_t, SampleRecord& q) {
-      if (!takes(q.class_id)) return false;
-      const auto o = static_cast<float>(std::min(1.0, factor * double(q.opacity)));
-      if (o == q.opacity) return false;
+      const float o = scaled(q);
+      const bool changed = o != q.opacity;
       q.opacity = o;
-      return true;
+      return changed;
     });
   }
 
