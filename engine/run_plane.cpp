@@ -223,6 +223,25 @@ struct Block {
 };
 static_assert(sizeof(Block) % alignof(double) == 0 && sizeof(SampleRecord) % alignof(double) == 0);
 
+// A pass's change to a block's colour sums, kept in registers: the
+// records the pass writes may alias the header as far as the compiler
+// knows, so adding to Block::sum per record went through memory (+40 % on
+// Table I's reduction in bench_edits).
+struct ColourDelta {
+  std::uint32_t d[3] = {0, 0, 0};
+  void add(const SampleRecord& q, int dc) {
+    const auto k = static_cast<std::uint32_t>(dc);
+    d[0] += k * q.rgb[0];
+    d[1] += k * q.rgb[1];
+    d[2] += k * q.rgb[2];
+  }
+  void apply(Block& b) const {
+    b.sum[0] += d[0];
+    b.sum[1] += d[1];
+    b.sum[2] += d[2];
+  }
+};
+
 inline std::uint64_t class_bit(std::uint8_t c) { return std::uint64_t(1) << (c & 63); }
 
 
@@ -276,6 +295,7 @@ class RunPlane final : public VirtualPlane::Impl {
     double t = b.t();
     int filled = b.filled;
     const int before = filled;
+    ColourDelta colour;
     for (std::size_t i = 0; i < in.size(); ++i) {
       SampleRecord q = record(in[i]);
       t = absorb(t, q.opacity);
@@ -283,13 +303,14 @@ class RunPlane final : public VirtualPlane::Impl {
       if (filled < n_) c = carry() ? carry_filled(t, n_) : filled + paper_share(n_ - filled, q.opacity);
       q.count = static_cast<std::uint16_t>(c - filled);
       q.slot = static_cast<std::uint16_t>(c);
-      b.add_colour(q, c - filled);
+      colour.add(q, c - filled);
       filled = c;
       b.classes |= class_bit(q.class_id);
       tr[b.size] = t;
       r[b.size++] = q;
     }
     b.filled = static_cast<std::uint16_t>(filled);
+    colour.apply(b);
     masks_[index(x, y)] = b.classes;
     return static_cast<std::size_t>(filled - before);
   }
@@ -739,6 +760,7 @@ class RunPlane final : public VirtualPlane::Impl {
     std::size_t w = a;
     std::size_t j = a;
     bool tail_moves = false;  // an exit that leaves records behind j in place
+    ColourDelta colour;
     for (; j < b.size; ++j) {
       SampleRecord& q = r[j];
       if constexpr (!Spliced) {
@@ -748,7 +770,7 @@ class RunPlane final : public VirtualPlane::Impl {
         // A transparent sample (a reduction to 0): the prefix and so the
         // count in front are unchanged, its run is empty. (Behind the last
         // edit it falls to the unchanged-prefix exit below instead.)
-        b.add_colour(q, -int(q.count));
+        colour.add(q, -int(q.count));
         if (drop_zero) continue;
         q.count = 0;
         q.slot = static_cast<std::uint16_t>(prev);
@@ -765,7 +787,7 @@ class RunPlane final : public VirtualPlane::Impl {
       // compares, whose mispredictions cost more than the arithmetic.
       const int c = carry_filled(t, n_);
       if (q.slot != fresh) same += static_cast<std::size_t>(std::max(0, std::min(old_end, c) - std::max(old_begin, prev)));
-      b.add_colour(q, (c - prev) - int(q.count));  // a fresh record's count is 0
+      colour.add(q, (c - prev) - int(q.count));  // a fresh record's count is 0
       q.count = static_cast<std::uint16_t>(c - prev);
       q.slot = static_cast<std::uint16_t>(c);
       prev = c;
@@ -782,7 +804,7 @@ class RunPlane final : public VirtualPlane::Impl {
         if (truncate_) {  // what lies behind is dropped, with the cells it held
           if (j + 1 < b.size) st.dropped_from = r[j + 1].id;
           for (std::size_t k = j + 1; k < b.size; ++k) {
-            b.add_colour(r[k], -int(r[k].count));
+            colour.add(r[k], -int(r[k].count));
             if (r[k].slot == n_) break;  // the old net was full here: nothing behind held a cell
           }
           break;
@@ -809,6 +831,7 @@ class RunPlane final : public VirtualPlane::Impl {
       w += n;
     }
     b.size = static_cast<std::uint32_t>(w);
+    colour.apply(b);
     if (!spliced && edited == 0) return;
     if (!spliced) {
       ++st.pixels;
