@@ -178,6 +178,26 @@ class Arena {
   std::vector<Chunk> chunks_;
 };
 
+// A pass's change to a block's colour sums, kept in registers: the
+// records the pass writes may alias the header as far as the compiler
+// knows, so adding to Block::sum per record went through memory (+40 % on
+// Table I's reduction in bench_edits).
+struct ColourDelta {
+  std::uint32_t d[3] = {0, 0, 0};
+  void add(const SampleRecord& q, int dc) {
+    const auto k = static_cast<std::uint32_t>(dc);
+    d[0] += k * q.rgb[0];
+    d[1] += k * q.rgb[1];
+    d[2] += k * q.rgb[2];
+  }
+  // Adds the change to sums (wrapping as unsigned: they end where the counts say).
+  void apply(std::uint32_t* sum) const {
+    sum[0] += d[0];
+    sum[1] += d[1];
+    sum[2] += d[2];
+  }
+};
+
 // One pixel: this header, then `cap` records, then `cap` prefix
 // transmittances (24 bytes a sample).
 struct Block {
@@ -189,17 +209,11 @@ struct Block {
   // ready when a tool returns, as the other methods' images are).
   std::uint32_t sum[3] = {0, 0, 0};
 
-  // Adds dc cells of record q's colour (dc < 0 takes them away; the sums
-  // wrap as unsigned and end where the counts say).
-  void add_colour(const SampleRecord& q, int dc) {
-    const auto d = static_cast<std::uint32_t>(dc);
-    sum[0] += d * q.rgb[0];
-    sum[1] += d * q.rgb[1];
-    sum[2] += d * q.rgb[2];
-  }
   void recompute_colour() {
+    ColourDelta c;
+    for (std::uint32_t j = 0; j < size; ++j) c.add(recs()[j], recs()[j].count);
     sum[0] = sum[1] = sum[2] = 0;
-    for (std::uint32_t j = 0; j < size; ++j) add_colour(recs()[j], recs()[j].count);
+    c.apply(sum);
   }
   // Everything but the records and the capacity, into a new block.
   void copy_header_to(Block& to) const {
@@ -222,25 +236,6 @@ struct Block {
   static std::size_t bytes_for(std::uint32_t cap) { return sizeof(Block) + std::size_t(cap) * per_record; }
 };
 static_assert(sizeof(Block) % alignof(double) == 0 && sizeof(SampleRecord) % alignof(double) == 0);
-
-// A pass's change to a block's colour sums, kept in registers: the
-// records the pass writes may alias the header as far as the compiler
-// knows, so adding to Block::sum per record went through memory (+40 % on
-// Table I's reduction in bench_edits).
-struct ColourDelta {
-  std::uint32_t d[3] = {0, 0, 0};
-  void add(const SampleRecord& q, int dc) {
-    const auto k = static_cast<std::uint32_t>(dc);
-    d[0] += k * q.rgb[0];
-    d[1] += k * q.rgb[1];
-    d[2] += k * q.rgb[2];
-  }
-  void apply(Block& b) const {
-    b.sum[0] += d[0];
-    b.sum[1] += d[1];
-    b.sum[2] += d[2];
-  }
-};
 
 inline std::uint64_t class_bit(std::uint8_t c) { return std::uint64_t(1) << (c & 63); }
 
@@ -310,7 +305,7 @@ class RunPlane final : public VirtualPlane::Impl {
       r[b.size++] = q;
     }
     b.filled = static_cast<std::uint16_t>(filled);
-    colour.apply(b);
+    colour.apply(b.sum);
     masks_[index(x, y)] = b.classes;
     return static_cast<std::size_t>(filled - before);
   }
@@ -831,7 +826,7 @@ class RunPlane final : public VirtualPlane::Impl {
       w += n;
     }
     b.size = static_cast<std::uint32_t>(w);
-    colour.apply(b);
+    colour.apply(b.sum);
     if (!spliced && edited == 0) return;
     if (!spliced) {
       ++st.pixels;
@@ -845,8 +840,10 @@ class RunPlane final : public VirtualPlane::Impl {
 
   void splice_carry(Block*& bp, std::span<const Splice> ops, EditStats& st) {
     const int old_filled = bp->filled;
+    ColourDelta removed;
     for (const Splice& op : ops)
-      if (op.remove) bp->add_colour(bp->recs()[op.at], -int(bp->recs()[op.at].count));
+      if (op.remove) removed.add(bp->recs()[op.at], -int(bp->recs()[op.at].count));
+    removed.apply(bp->sum);
     splice(bp, ops);
     bp->filled = static_cast<std::uint16_t>(old_filled);
     carry_pass<true>(bp, ops.front().at, 0, st, [](std::size_t, SampleRecord&) { return false; });
