@@ -26,6 +26,10 @@ struct VirtualPlane::Impl {
   explicit Impl(const PlaneConfig& c) : config(c), path(c.rate, c.path) {}
   PlaneConfig config;
   SearchPath path;
+  // The image VirtualPlane keeps (config.width x config.height), which
+  // edit_noting resolves as it goes: a pixel's header is still in cache
+  // right after its edit, and not after a band's pass.
+  glm::vec4* image = nullptr;
 
   virtual std::size_t fill(int x, int y, std::span<const Sample> s) = 0;
   virtual EditStats set_opacities(int x, int y, std::span<const std::pair<std::uint32_t, double>> e) = 0;
@@ -49,14 +53,18 @@ struct VirtualPlane::Impl {
   }
   // Runs edit() on pixel (x, y), which adds to `st`, and lists the pixel in
   // `changed` if it edited a sample or dropped some (st.dropped_from is the
-  // pixel's own meanwhile, and none afterwards).
+  // pixel's own meanwhile, and none afterwards); a listed pixel is resolved
+  // into `image`.
   template <class Edit>
-  static void edit_noting(int x, int y, EditStats& st, std::vector<PixelChange>& changed, Edit&& edit) {
+  void edit_noting(int x, int y, EditStats& st, std::vector<PixelChange>& changed, Edit&& edit) {
     const std::size_t pixels = st.pixels, reopened = st.reopened;
     st.dropped_from = UINT32_MAX;
     edit();
-    if (st.pixels > pixels || st.dropped_from != UINT32_MAX)
+    if (st.pixels > pixels || st.dropped_from != UINT32_MAX) {
       changed.push_back({x, y, st.pixels > pixels, st.reopened > reopened, st.dropped_from});
+      image[static_cast<std::size_t>(y) * static_cast<std::size_t>(config.width) + static_cast<std::size_t>(x)] =
+          pixel(x, y);
+    }
     st.dropped_from = UINT32_MAX;
   }
   virtual glm::vec4 pixel(int x, int y) const = 0;

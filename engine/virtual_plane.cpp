@@ -1066,6 +1066,7 @@ VirtualPlane::VirtualPlane(const PlaneConfig& c) {
   else
     impl_ = std::make_unique<PlaneT<CompactLayout>>(c);
   image_.assign(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height), glm::vec4(0.0f));
+  impl_->image = image_.data();
 }
 VirtualPlane::VirtualPlane(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 void VirtualPlane::resolve(int x, int y) {
@@ -1135,10 +1136,9 @@ EditStats VirtualPlane::scale_region(const Selection& sel, double factor, std::v
   const std::uint64_t folded = sel.folded ? sel.folded : fold_classes(sel.classes);
   const int x0 = std::max(sel.x0, 0), y0 = std::max(sel.y0, 0);
   const int x1 = std::min(sel.x1, c.width), y1 = std::min(sel.y1, c.height);
-  const std::size_t listed = changed.size();
+  // The rows resolve the pixels they edit (Impl::edit_noting).
   if (x0 < x1)
     for (int y = y0; y < y1; ++y) impl_->scale_row(y, x0, x1, sel, folded, factor, st, changed);
-  for (std::size_t k = listed; k < changed.size(); ++k) resolve(changed[k].x, changed[k].y);
   return st;
 }
 EditStats VirtualPlane::scale_pixel(int x, int y, const Selection& sel, double factor) {
@@ -1166,6 +1166,7 @@ EditStats VirtualPlane::drop_behind_full(int x, int y) { return impl_->drop_behi
 VirtualPlane VirtualPlane::clone() const {
   VirtualPlane v(impl_->clone());
   v.image_ = image_;
+  v.impl_->image = v.image_.data();
   return v;
 }
 std::span<const SampleRecord> VirtualPlane::samples(int x, int y) const { return impl_->samples(x, y); }
