@@ -239,6 +239,22 @@ static_assert(sizeof(Block) % alignof(double) == 0 && sizeof(SampleRecord) % ali
 
 inline std::uint64_t class_bit(std::uint8_t c) { return std::uint64_t(1) << (c & 63); }
 
+// A selection's classes as four words, made once per call or row: the test
+// per record is a shift and a mask, no branch (an MRI's classes alternate
+// along a ray, and a branch on them mispredicted on every change).
+struct ClassWords {
+  std::uint64_t w[4];
+  explicit ClassWords(const std::bitset<256>& classes) {
+    if (classes.none()) {
+      w[0] = w[1] = w[2] = w[3] = ~std::uint64_t(0);
+      return;
+    }
+    static const std::bitset<256> word(~std::uint64_t(0));
+    for (int k = 0; k < 4; ++k) w[k] = ((classes >> (64 * k)) & word).to_ullong();
+  }
+  bool takes(std::uint8_t c) const { return (w[c >> 6] >> (c & 63)) & 1; }
+};
+
 
 // Positions [p0, max(old end, new end)) whose owner differs between an old
 // and a new list of runs (depth key, end), ends non-decreasing from p0.
@@ -357,7 +373,7 @@ class RunPlane final : public VirtualPlane::Impl {
   void scale_at(int x, int y, const Selection& sel, std::uint64_t folded, double factor, EditStats& st) override {
     Block*& bp = slot(x, y);
     // O(1) and without touching the pixel's block: no record of a selected class.
-    if (bp && (masks_[index(x, y)] & folded)) scale(bp, sel, folded, factor, st);
+    if (bp && (masks_[index(x, y)] & folded)) scale(bp, sel, folded, ClassWords(sel.classes), factor, st);
   }
 
   void scale_row(int y, int x0, int x1, const Selection& sel, std::uint64_t folded, double factor, EditStats& st,
@@ -367,6 +383,7 @@ class RunPlane final : public VirtualPlane::Impl {
     const std::size_t row = index(0, y);
     const std::uint8_t* in = sel.mask ? sel.mask->data() + row : nullptr;
     const std::uint64_t* m = masks_.data() + row;
+    const ClassWords words(sel.classes);
     for (int x = x0; x < x1; ++x) {
       // O(1) and without touching the pixel's block: no record of a selected class.
       if (!(m[x] & folded) || (in && !in[x])) continue;
@@ -375,7 +392,8 @@ class RunPlane final : public VirtualPlane::Impl {
         __builtin_prefetch(ahead);
         __builtin_prefetch(reinterpret_cast<const char*>(ahead) + 64);
       }
-      edit_noting(x, y, st, changed, [&] { scale(pixels_[row + static_cast<std::size_t>(x)], sel, folded, factor, st); });
+      edit_noting(x, y, st, changed,
+                  [&] { scale(pixels_[row + static_cast<std::size_t>(x)], sel, folded, words, factor, st); });
     }
   }
 
@@ -849,7 +867,8 @@ class RunPlane final : public VirtualPlane::Impl {
     carry_pass<true>(bp, ops.front().at, 0, st, [](std::size_t, SampleRecord&) { return false; });
   }
 
-  void scale(Block*& bp, const Selection& sel, std::uint64_t mask, double factor, EditStats& st) {
+  void scale(Block*& bp, const Selection& sel, std::uint64_t mask, const ClassWords& words, double factor,
+             EditStats& st) {
     Block& b = *bp;
     // O(1) rejection: no record of a selected class, or none in the depth range.
     if (!(b.classes & mask) || b.size == 0) return;
@@ -861,21 +880,10 @@ class RunPlane final : public VirtualPlane::Impl {
     std::size_t a = sel.id_lo > r[0].id ? lower_bound(b, sel.id_lo) : 0;
     const std::size_t end = open_hi || r[b.size - 1].id <= sel.id_hi ? b.size : lower_bound(b, sel.id_hi + 1);
     // Records [a, end) are those in the depth range: only the class is left
-    // to test, first on the folded mask (one shift), then exactly.
-    // The class test as bits (no branch: an MRI's classes alternate along
-    // a ray, and a branch on them mispredicted on every change).
-    std::uint64_t words[4];
-    if (sel.classes.none()) {
-      words[0] = words[1] = words[2] = words[3] = ~std::uint64_t(0);
-    } else {
-      static const std::bitset<256> word(~std::uint64_t(0));
-      for (int k = 0; k < 4; ++k) words[k] = ((sel.classes >> (64 * k)) & word).to_ullong();
-    }
-    (void)mask;  // the block's mask was tested above; the words are exact
-    const auto takes = [&](std::uint8_t c) -> bool { return (words[c >> 6] >> (c & 63)) & 1; };
+    // to test, exactly, by the selection's words.
     const auto scaled = [&](const SampleRecord& q) {
       const auto o = static_cast<float>(std::min(1.0, factor * double(q.opacity)));
-      return takes(q.class_id) ? o : q.opacity;
+      return words.takes(q.class_id) ? o : q.opacity;
     };
     while (a < end && scaled(r[a]) == r[a].opacity) ++a;
     if (a == end) return;

@@ -1070,8 +1070,7 @@ VirtualPlane::VirtualPlane(const PlaneConfig& c) {
 }
 VirtualPlane::VirtualPlane(std::unique_ptr<Impl> impl) : impl_(std::move(impl)) {}
 void VirtualPlane::resolve(int x, int y) {
-  image_[static_cast<std::size_t>(y) * static_cast<std::size_t>(config().width) + static_cast<std::size_t>(x)] =
-      impl_->pixel(x, y);
+  image_[at(x, y)] = impl_->pixel(x, y);
 }
 VirtualPlane::~VirtualPlane() = default;
 VirtualPlane::VirtualPlane(VirtualPlane&&) noexcept = default;
@@ -1151,7 +1150,7 @@ EditStats VirtualPlane::scale_pixel(int x, int y, const Selection& sel, double f
 glm::vec4 VirtualPlane::pixel(int x, int y) const {
   const PlaneConfig& c = config();
   if (x < 0 || y < 0 || x >= c.width || y >= c.height) throw std::out_of_range("virtual plane: pixel outside the plane");
-  return image_[static_cast<std::size_t>(y) * static_cast<std::size_t>(c.width) + static_cast<std::size_t>(x)];
+  return image_[at(x, y)];
 }
 bool VirtualPlane::allocated(int x, int y) const { return impl_->allocated(x, y); }
 int VirtualPlane::filled(int x, int y) const { return impl_->filled(x, y); }
@@ -1183,7 +1182,7 @@ std::string VirtualPlane::validate() const {
   for (int y = 0; y < c.height; ++y)
     for (int x = 0; x < c.width; ++x) {
       const glm::vec4 want = impl_->pixel(x, y);
-      const glm::vec4& have = image_[static_cast<std::size_t>(y) * static_cast<std::size_t>(c.width) + static_cast<std::size_t>(x)];
+      const glm::vec4& have = image_[at(x, y)];
       if (std::memcmp(&want, &have, sizeof want) != 0)
         return "pixel (" + std::to_string(x) + ", " + std::to_string(y) + "): the kept image differs from its cells";
     }

@@ -237,6 +237,9 @@ class VirtualPlane {
   explicit VirtualPlane(std::unique_ptr<Impl> impl);
   // image_[pixel] = impl_->pixel(x, y), after a call that may have changed it.
   void resolve(int x, int y);
+  std::size_t at(int x, int y) const {
+    return static_cast<std::size_t>(y) * static_cast<std::size_t>(config().width) + static_cast<std::size_t>(x);
+  }
   std::unique_ptr<Impl> impl_;
   std::vector<glm::vec4> image_;
 };
