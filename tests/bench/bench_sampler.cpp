@@ -15,7 +15,9 @@
 #include <benchmark/benchmark.h>
 
 #include <chrono>
+#include <cstdio>
 #include <cstdlib>
+#include <exception>
 #include <memory>
 #include <vector>
 
@@ -32,8 +34,14 @@ namespace {
 
 std::shared_ptr<const datasets::Volume> sloth() {
   static const auto v = [] {
-    if (const char* file = std::getenv("VPLANE_BENCH_VOLUME"); file && *file)
-      return std::make_shared<const datasets::Volume>(datasets::read_volume(file, {}, std::string("density")));
+    if (const char* file = std::getenv("VPLANE_BENCH_VOLUME"); file && *file) {
+      try {
+        return std::make_shared<const datasets::Volume>(datasets::read_volume(file, {}, std::string("density")));
+      } catch (const std::exception& e) {  // one line naming the file and the problem, not an abort
+        std::fprintf(stderr, "bench_sampler: VPLANE_BENCH_VOLUME: %s\n", e.what());
+        std::exit(1);
+      }
+    }
     datasets::PhantomOptions po;
     po.labels = false;
     return std::make_shared<const datasets::Volume>(datasets::make_phantom(po).volume);
