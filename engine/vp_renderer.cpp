@@ -218,6 +218,12 @@ class VpRenderer final : public Renderer {
   }
 
   void continue_ray(int x, int y, Counters& c) {
+    // Carry policy: a full net's transmittance is below full_below(), which
+    // is at most continue_stop_, so its ray is not continued; the header
+    // says so without the block's last prefix product (a cache miss).
+    if (config_.policy == Policy::carry && ends_[index(x, y)].terminated &&
+        plane_->filled(x, y) == plane_->cells_per_pixel())
+      return;
     continue_reopened(*plane_, ends_[index(x, y)], x, y, continue_stop_, c, walker(x, y, c));
   }
 
