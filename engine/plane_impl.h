@@ -94,6 +94,24 @@ constexpr std::uint16_t no_slot = 0xFFFF;
 // The faithful cell stores the depth key in the paper's int object_num.
 constexpr std::uint32_t max_sample_id = INT32_MAX;
 
+// A pixel's colour and alpha from its sums (count x rgb over its samples,
+// an integer s <= 255 N) and its filled cells, by multiplying with
+// reciprocals made once per plane: the same floats as dividing by 255 N
+// and N. The quotient s / d (d <= 255 x 64^2 < 2^20) is a float itself or
+// lies at least 2^-45 (relative) from every midpoint between two floats,
+// and s x RN(1 / d) is within 2^-52 of it, so both round to the same float.
+// (The divisions were a sixth of the samples of a Table I intensification's
+// row pass in a profile; its times did not move beyond the noise.)
+struct PixelScale {
+  explicit PixelScale(int cells) : colour(1.0 / (255.0 * cells)), alpha(1.0 / cells) {}
+  template <class Sum>
+  glm::vec4 operator()(const Sum* sum, int filled) const {
+    return glm::vec4(static_cast<float>(double(sum[0]) * colour), static_cast<float>(double(sum[1]) * colour),
+                     static_cast<float>(double(sum[2]) * colour), static_cast<float>(double(filled) * alpha));
+  }
+  double colour, alpha;
+};
+
 inline SampleRecord record(const Sample& s) {
   SampleRecord r{};
   r.opacity = static_cast<float>(sanitize_opacity(s.opacity));

@@ -291,6 +291,7 @@ class PlaneT final : public VirtualPlane::Impl {
   explicit PlaneT(const PlaneConfig& c)
       : Impl(c),
         carry_(c.policy == Policy::carry ? path.cells() : 0),
+        scale_(path.cells()),
         pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height)) {}
 
   std::size_t fill(int x, int y, std::span<const Sample> in) override {
@@ -541,9 +542,7 @@ class PlaneT final : public VirtualPlane::Impl {
     if (!p) return glm::vec4(0.0f);
     std::uint64_t sum[3];
     L::colour_sum(*p, sum);
-    const double n = path.cells();
-    return glm::vec4(static_cast<float>(sum[0] / (255.0 * n)), static_cast<float>(sum[1] / (255.0 * n)),
-                     static_cast<float>(sum[2] / (255.0 * n)), static_cast<float>(p->filled / n));
+    return scale_(sum, p->filled);
   }
   bool allocated(int x, int y) const override { return find(x, y) != nullptr; }
   int filled(int x, int y) const override {
@@ -594,6 +593,7 @@ class PlaneT final : public VirtualPlane::Impl {
 
  private:
   CarryTable carry_;  // the carry policy's counts (validate() checks them against carry_filled)
+  plane_detail::PixelScale scale_;
   std::vector<std::unique_ptr<Pixel>> pixels_;
   // Scratch, reused; per thread, so that distinct pixels can be filled and
   // edited concurrently (a pixel touches nothing but its own memory).

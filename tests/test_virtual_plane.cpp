@@ -1070,3 +1070,21 @@ TEST(CarryBound, TheErrorIsTheAbelSumOfTheCountsRounding) {
         ASSERT_NEAR(double(px.a), 1.0 - t + d.back(), 1e-6);
       }
 }
+
+// The kept image multiplies by reciprocals (plane_detail::PixelScale)
+// instead of dividing: every colour sum and filled count a plane of any K
+// can hold gives the float the division gives.
+TEST(PixelScale, EqualsTheDivisionForEverySumAndK) {
+  for (int k = 2; k <= 64; ++k) {
+    const int n = k * k;
+    const plane_detail::PixelScale scale(n);
+    std::uint32_t sum[3];
+    for (std::uint32_t s = 0; s <= 255u * std::uint32_t(n); ++s) {
+      sum[0] = sum[1] = sum[2] = s;
+      const int filled = static_cast<int>(s % std::uint32_t(n + 1));
+      const glm::vec4 p = scale(sum, filled);
+      ASSERT_EQ(p.r, static_cast<float>(s / (255.0 * n))) << "K = " << k << ", sum " << s;
+      ASSERT_EQ(p.a, static_cast<float>(filled / double(n))) << "K = " << k << ", filled " << filled;
+    }
+  }
+}
