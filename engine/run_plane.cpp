@@ -10,7 +10,9 @@
 //  * carry policy: after an edit at sample a the counts behind it are
 //    round(N (1 - T_j)) differences again. The pass starts at the first
 //    selected sample (no work in front of it: the prefix transmittances
-//    T_j, products of (1 - O), are kept per record) and stops where
+//    T_j, products of (1 - O), are kept after every 8th record, so the
+//    one in front of any record is at most 7 multiplications away) and
+//    stops where
 //    nothing behind can change: the net full before and after the edit, or
 //    an unchanged prefix past the last edited sample. With
 //    PlaneConfig::stop_at_full it also stops where
@@ -198,9 +200,17 @@ struct ColourDelta {
   }
 };
 
-// One pixel: this header, then `cap` records, then `cap` prefix
-// transmittances (24 bytes a sample).
+// One pixel: this header, then `cap` records, then a prefix transmittance
+// after every `stride`-th record (17 bytes a sample).
+//
+// Prefix products every `stride` records, not after every record: a pass
+// over the whole pixel (a reduction everywhere) reads and writes every
+// byte of its records, and the 8-byte product of each was a third of them.
+// The product in front of any record is the last checkpoint multiplied by
+// at most stride - 1 opacities, in the order a walk multiplies them, so it
+// is the same double as before (and the same as the ray's).
 struct Block {
+  static constexpr std::uint32_t stride = 8;
   std::uint32_t size = 0, cap = 0;
   std::uint64_t classes = 0;  // bit (class & 63) of every record held: O(1) rejection
   std::uint16_t filled = 0;
@@ -225,15 +235,30 @@ struct Block {
 
   SampleRecord* recs() { return reinterpret_cast<SampleRecord*>(this + 1); }
   const SampleRecord* recs() const { return reinterpret_cast<const SampleRecord*>(this + 1); }
-  // trans()[j] = prod of (1 - O_i) over i <= j, multiplied in order
-  // (engine::absorb): a pass recomputes them from the first edited sample.
-  double* trans() { return reinterpret_cast<double*>(recs() + cap); }
-  const double* trans() const { return reinterpret_cast<const double*>(recs() + cap); }
-  double t() const { return size ? trans()[size - 1] : 1.0; }
+  // marks()[m] = prod of (1 - O_i) over i < stride (m + 1), multiplied in
+  // order (engine::absorb); cap / stride of them. A pass rewrites them from
+  // the first edited sample (mark()).
+  double* marks() { return reinterpret_cast<double*>(recs() + cap); }
+  const double* marks() const { return reinterpret_cast<const double*>(recs() + cap); }
+  static std::size_t marks_for(std::size_t n) { return n / stride; }
+  // After record j, whose product is t: its checkpoint, if it has one.
+  void mark(std::size_t j, double t) {
+    if (j % stride == stride - 1) marks()[j / stride] = t;
+  }
+  // The product of (1 - O_i) over the records in front of j.
+  double t_before(std::size_t j) const {
+    const std::size_t m = j / stride;
+    double t = m ? marks()[m - 1] : 1.0;
+    for (std::size_t i = m * stride; i < j; ++i) t = absorb(t, recs()[i].opacity);
+    return t;
+  }
+  double t() const { return t_before(size); }
   int cum_before(std::size_t j) const { return j ? recs()[j - 1].slot : 0; }
-  double t_before(std::size_t j) const { return j ? trans()[j - 1] : 1.0; }
-  static constexpr std::size_t per_record = sizeof(SampleRecord) + sizeof(double);
-  static std::size_t bytes_for(std::uint32_t cap) { return sizeof(Block) + std::size_t(cap) * per_record; }
+  static std::size_t bytes_for(std::uint32_t cap) {
+    return sizeof(Block) + std::size_t(cap) * sizeof(SampleRecord) + marks_for(cap) * sizeof(double);
+  }
+  // Bytes a spare record slot takes, checkpoint share included.
+  static constexpr double per_record = sizeof(SampleRecord) + double(sizeof(double)) / stride;
 };
 static_assert(sizeof(Block) % alignof(double) == 0 && sizeof(SampleRecord) % alignof(double) == 0);
 
@@ -290,6 +315,7 @@ class RunPlane final : public VirtualPlane::Impl {
       : Impl(c),
         n_(path.cells()),
         carry_(n_),
+        scale_(n_),
         truncate_(c.stop_at_full && c.policy == Policy::carry),
         pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height), nullptr),
         masks_(pixels_.size(), 0) {}
@@ -302,7 +328,6 @@ class RunPlane final : public VirtualPlane::Impl {
     reserve(bp, (bp ? bp->size : 0) + in.size());
     Block& b = *bp;
     SampleRecord* r = b.recs();
-    double* tr = b.trans();
     double t = b.t();
     int filled = b.filled;
     const int before = filled;
@@ -317,7 +342,7 @@ class RunPlane final : public VirtualPlane::Impl {
       colour.add(q, c - filled);
       filled = c;
       b.classes |= class_bit(q.class_id);
-      tr[b.size] = t;
+      b.mark(b.size, t);
       r[b.size++] = q;
     }
     b.filled = static_cast<std::uint16_t>(filled);
@@ -504,7 +529,7 @@ class RunPlane final : public VirtualPlane::Impl {
       Block* nb = c->make(b->size);
       b->copy_header_to(*nb);
       std::memcpy(nb->recs(), b->recs(), b->size * sizeof(SampleRecord));
-      std::memcpy(nb->trans(), b->trans(), b->size * sizeof(double));
+      std::memcpy(nb->marks(), b->marks(), Block::marks_for(b->size) * sizeof(double));
       c->pixels_[i] = nb;
     }
     c->masks_ = masks_;
@@ -514,9 +539,7 @@ class RunPlane final : public VirtualPlane::Impl {
   glm::vec4 pixel(int x, int y) const override {
     const Block* b = find(x, y);
     if (!b) return glm::vec4(0.0f);
-    const double n = n_;
-    return glm::vec4(static_cast<float>(b->sum[0] / (255.0 * n)), static_cast<float>(b->sum[1] / (255.0 * n)),
-                     static_cast<float>(b->sum[2] / (255.0 * n)), static_cast<float>(b->filled / n));
+    return scale_(b->sum, b->filled);
   }
   bool allocated(int x, int y) const override { return find(x, y) != nullptr; }
   int filled(int x, int y) const override {
@@ -549,9 +572,9 @@ class RunPlane final : public VirtualPlane::Impl {
     for (const Block* b : pixels_) {
       if (!b) continue;
       pb.samples += b->size * sizeof(SampleRecord);
-      pb.index += sizeof(Block) + b->size * sizeof(double);
+      pb.index += sizeof(Block) + Block::marks_for(b->size) * sizeof(double);
       live += Block::bytes_for(b->cap);
-      pb.spare += (b->cap - b->size) * Block::per_record;
+      pb.spare += static_cast<std::size_t>((b->cap - b->size) * Block::per_record);
     }
     // What the chunks hold beyond the live blocks (rounding included).
     const std::size_t held = arena_.held();
@@ -591,7 +614,8 @@ class RunPlane final : public VirtualPlane::Impl {
         r[j].opacity = 0.0f;
         return true;
       case C::transmittance:
-        b->trans()[b->size - 1] *= 0.5;
+        if (Block::marks_for(b->size) == 0) return false;
+        b->marks()[Block::marks_for(b->size) - 1] *= 0.5;
         return true;
     }
     return false;
@@ -647,7 +671,7 @@ class RunPlane final : public VirtualPlane::Impl {
     if (bp) {
       bp->copy_header_to(*nb);
       std::memcpy(nb->recs(), bp->recs(), bp->size * sizeof(SampleRecord));
-      std::memcpy(nb->trans(), bp->trans(), bp->size * sizeof(double));
+      std::memcpy(nb->marks(), bp->marks(), Block::marks_for(bp->size) * sizeof(double));
     }
     bp = nb;
   }
@@ -717,7 +741,7 @@ class RunPlane final : public VirtualPlane::Impl {
     src->copy_header_to(*nb);
     const std::size_t first = ops.front().at;
     move(nb, 0, src, 0, first);
-    std::memcpy(nb->trans(), src->trans(), first * sizeof(double));
+    std::memcpy(nb->marks(), src->marks(), Block::marks_for(first) * sizeof(double));
     bp = nb;
     forward(nb, first);
   }
@@ -757,7 +781,6 @@ class RunPlane final : public VirtualPlane::Impl {
     constexpr bool spliced = Spliced;
     Block& b = *bp;
     SampleRecord* r = b.recs();
-    double* tr = b.trans();
     const int p0 = b.cum_before(a);
     const int old_filled = b.filled;
     double t = b.t_before(a);
@@ -788,12 +811,15 @@ class RunPlane final : public VirtualPlane::Impl {
         q.count = 0;
         q.slot = static_cast<std::uint16_t>(prev);
         if (w != j) r[w] = q;
-        tr[w++] = t;
+        b.mark(w++, t);
         continue;
       }
       t = absorb(t, q.opacity);
       const int old_end = q.slot, old_begin = q.slot - q.count;  // fresh: no old run
-      const bool unchanged = !spliced && j > last && t == tr[j];
+      // The old product through j is known at a checkpoint (read before
+      // this step writes one: w <= j, so no earlier step wrote this one).
+      const bool unchanged = !spliced && j > last && j % Block::stride == Block::stride - 1 &&
+                             t == b.marks()[j / Block::stride];
       // Guess: the sample keeps its count behind the new boundary in front.
       // carry_filled directly (a multiply-add and a truncation, no branch):
       // after a large edit the old counts are poor guesses for count_near's
@@ -805,7 +831,7 @@ class RunPlane final : public VirtualPlane::Impl {
       q.slot = static_cast<std::uint16_t>(c);
       prev = c;
       if (w != j) r[w] = q;
-      tr[w++] = t;
+      b.mark(w++, t);
       if (unchanged && c == old_end) {  // the same prefix: nothing behind changes
         tail_same = old_filled - c;
         prev = old_filled;
@@ -827,19 +853,23 @@ class RunPlane final : public VirtualPlane::Impl {
           for (++j; j < b.size; ++j) {
             t = absorb(t, r[j].opacity);
             if (w != j) r[w] = r[j];
-            tr[w++] = t;
+            b.mark(w++, t);
           }
           break;
         }
       }
     }
     if (tail_moves) {
-      // Records behind an unchanged exit keep their prefix products; they
-      // move down over the dropped ones.
+      // Records behind an unchanged exit keep their products; they move
+      // down over the dropped ones, and the checkpoints of their new
+      // indices are multiplied again (t is the product through j - 1).
       const std::size_t n = b.size - j;
       if (w != j) {
         std::memmove(r + w, r + j, n * sizeof(SampleRecord));
-        std::memmove(tr + w, tr + j, n * sizeof(double));
+        for (std::size_t k = w; k < w + n; ++k) {
+          t = absorb(t, r[k].opacity);
+          b.mark(k, t);
+        }
       }
       w += n;
     }
@@ -924,7 +954,7 @@ class RunPlane final : public VirtualPlane::Impl {
     int c = b.cum_before(a);
     for (std::size_t j = a; j < b.size; ++j) {
       t = absorb(t, r[j].opacity);
-      b.trans()[j] = t;
+      b.mark(j, t);
       c += r[j].count;
       r[j].slot = static_cast<std::uint16_t>(c);
       s.after.push_back({r[j].id, c});
@@ -1005,16 +1035,23 @@ class RunPlane final : public VirtualPlane::Impl {
     if (b.size > b.cap) return "more records than the block holds";
     if (b.filled > n_) return "more than N cells filled";
     const SampleRecord* r = b.recs();
+    // The stored products first: a changed opacity shows there (the
+    // counts behind it would name it less precisely).
     double t = 1.0;
+    for (std::uint32_t j = 0; j < b.size; ++j) {
+      if (!(r[j].opacity >= 0.0f && r[j].opacity <= 1.0f)) return "opacity outside [0, 1]";
+      t = absorb(t, r[j].opacity);
+      if (j % Block::stride == Block::stride - 1 && b.marks()[j / Block::stride] != t)
+        return "prefix transmittance differs from the records' product";
+    }
+    t = 1.0;
     int prev = 0;
     for (std::uint32_t j = 0; j < b.size; ++j) {
       if (j > 0 && r[j].id <= r[j - 1].id) return "ids not increasing";
-      if (!(r[j].opacity >= 0.0f && r[j].opacity <= 1.0f)) return "opacity outside [0, 1]";
       if (!(b.classes & class_bit(r[j].class_id))) return "class mask misses a record's class";
       if (r[j].slot == fresh || r[j].slot < prev || r[j].slot > n_) return "runs not in path order";
       if (r[j].slot - prev != r[j].count) return "sample count differs from its run";
       t = absorb(t, r[j].opacity);
-      if (b.trans()[j] != t) return "prefix transmittance differs from the records' product";
       if (carry() && r[j].slot != carry_filled(t, n_)) return "count differs from the carry policy's";
       prev = r[j].slot;
     }
@@ -1029,6 +1066,7 @@ class RunPlane final : public VirtualPlane::Impl {
 
   int n_;
   CarryTable carry_;
+  plane_detail::PixelScale scale_;
   bool truncate_;
   Arena arena_;
   std::vector<Block*> pixels_;
