@@ -55,6 +55,9 @@ if bench_dep.found()
   bench_edits = executable('bench_edits', files('bench/bench_edits.cpp'),
     include_directories : top_inc, dependencies : [engine_dep, bench_dep])
   benchmark('edits', bench_edits, timeout : 1800)
+  bench_layouts = executable('bench_record_layouts', files('bench/bench_record_layouts.cpp'),
+    include_directories : top_inc, dependencies : [engine_dep, bench_dep])
+  benchmark('record_layouts', bench_layouts, timeout : 1800, env : test_env)
   bench_sampler = executable('bench_sampler', files('bench/bench_sampler.cpp'),
     include_directories : top_inc, dependencies : [engine_dep, bench_dep])
   benchmark('sampler', bench_sampler, timeout : 1800)
