@@ -911,19 +911,26 @@ class RunPlane final : public VirtualPlane::Impl {
     const std::size_t end = open_hi || r[b.size - 1].id <= sel.id_hi ? b.size : lower_bound(b, sel.id_hi + 1);
     // Records [a, end) are those in the depth range: only the class is left
     // to test, exactly, by the selection's words.
-    const auto scaled = [&](const SampleRecord& q) {
-      const auto o = static_cast<float>(std::min(1.0, factor * double(q.opacity)));
-      return words.takes(q.class_id) ? o : q.opacity;
+    // The new opacity of a record, captured by value (the pass writes
+    // records through a pointer the compiler cannot tell from the captures);
+    // a reduction to 0, Table I's and the commonest, without the multiply.
+    const auto run = [&](auto scaled) {
+      while (a < end && scaled(r[a]) == r[a].opacity) ++a;
+      if (a == end) return;
+      edit(bp, a, end - 1, st, [scaled](std::size_t, SampleRecord& q) {
+        const float o = scaled(q);
+        const bool changed = o != q.opacity;
+        q.opacity = o;
+        return changed;
+      });
     };
-    while (a < end && scaled(r[a]) == r[a].opacity) ++a;
-    if (a == end) return;
-    const std::size_t last = end - 1;
-    edit(bp, a, last, st, [&](std::size_t, SampleRecord& q) {
-      const float o = scaled(q);
-      const bool changed = o != q.opacity;
-      q.opacity = o;
-      return changed;
-    });
+    if (factor == 0.0)
+      run([w = words](const SampleRecord& q) { return w.takes(q.class_id) ? 0.0f : q.opacity; });
+    else
+      run([factor, w = words](const SampleRecord& q) {
+        const auto o = static_cast<float>(std::min(1.0, factor * double(q.opacity)));
+        return w.takes(q.class_id) ? o : q.opacity;
+      });
   }
 
   // ---- paper policy (counts only) ---------------------------------------
