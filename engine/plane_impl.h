@@ -61,9 +61,10 @@ struct VirtualPlane::Impl {
     st.dropped_from = UINT32_MAX;
     edit();
     if (st.pixels > pixels || st.dropped_from != UINT32_MAX) {
-      changed.push_back({x, y, st.pixels > pixels, st.reopened > reopened, st.dropped_from});
-      image[static_cast<std::size_t>(y) * static_cast<std::size_t>(config.width) + static_cast<std::size_t>(x)] =
-          pixel(x, y);
+      const glm::vec4 p = pixel(x, y);
+      // alpha = filled / N is 1 exactly when the net is full.
+      changed.push_back({x, y, st.pixels > pixels, st.reopened > reopened, st.dropped_from, p.a >= 1.0f});
+      image[static_cast<std::size_t>(y) * static_cast<std::size_t>(config.width) + static_cast<std::size_t>(x)] = p;
     }
     st.dropped_from = UINT32_MAX;
   }

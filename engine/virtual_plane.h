@@ -118,6 +118,9 @@ struct PixelChange {
   bool edited;                 // a selected sample changed (else samples were only dropped)
   bool reopened;               // its vacant cells grew
   std::uint32_t dropped_from;  // as EditStats::dropped_from, for this pixel
+  // Its net is full after the edit: told here so that the caller need not
+  // read the pixel's block again (by then out of cache in a large edit).
+  bool full = false;
 };
 
 struct EditStats {
