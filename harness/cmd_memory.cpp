@@ -127,8 +127,8 @@ int cmd_memory(Args& args) {
   }
   md << "\nThe faithful layout's cells match the model with this machine's sizeof to within " << fmt(worst)
      << " % everywhere. The totals are what a user pays: the plane also keeps a record per sample it "
-        "received (the tools need the opacities behind an edited sample): 16 bytes in the faithful layout, 32 in "
-        "the compact one, which holds no cells but each sample's prefix sum and log term. So its total grows with "
+        "received (the tools need the opacities behind an edited sample): 16 bytes in the faithful layout, 17 in "
+        "the compact one, which holds no cells but a prefix transmittance after every 8th record. So its total grows with "
         "dz too, against the sample buffer's 24-byte nodes (32 bytes each on the heap; 12 in sb-array).\n\n"
      << info.markdown_line();
   datasets::write_file_atomically((fs::path(out) / "memory.csv").string(), [&](std::ostream& o) { o << csv.str(); });

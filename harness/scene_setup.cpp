@@ -73,10 +73,10 @@ void check_memory(const engine::Scene& scene, engine::Method method, const engin
     case engine::Method::exact: break;
     case engine::Method::vp: {
       if (plane.layout == engine::Layout::compact && plane.path == engine::PathKind::bayer) {
-        // No cells: a 32-byte record (its prefix sum and log term included)
-        // per visible sample, at most one per step of the longest ray, and
-        // the pixel table.
-        need += pixels * (16.0 + 32.0 * depth);
+        // No cells: a 16-byte record and an eighth of a prefix product (8
+        // bytes after every 8th record) per visible sample, at most one per
+        // step of the longest ray, and the pixel table and class mask.
+        need += pixels * (16.0 + 17.0 * depth);
       } else {
         const double cell = plane.layout == engine::Layout::faithful ? sizeof(engine::VirtualCell) : 2.0;
         need += pixels * (double(plane.rate) * plane.rate * cell + 8.0);

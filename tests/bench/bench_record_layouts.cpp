@@ -3,6 +3,8 @@
 // layout, on the same records of a real volume. The plane's pass reads and
 // writes every record of every pixel, so its cost is the bytes it moves:
 //
+//  * renderer: the vp renderer's edit everywhere (the peer run's
+//    reduction: the plane's pass, the rays it reopened, the image);
 //  * plane: VirtualPlane::scale_region over the whole image, bands of 8
 //    rows on both threads (what the vp renderer runs, without its rays);
 //  * hot12: the same carry pass over a 12-byte record per sample
@@ -61,6 +63,9 @@ struct HotPixel {
 
 struct World {
   int width = 0, height = 0;
+  std::unique_ptr<engine::Scene> scene;
+  std::unique_ptr<engine::Renderer> renderer;
+  engine::OpacityEdit edit;
   std::unique_ptr<engine::VirtualPlane> plane;
   std::bitset<256> classes;
   std::uint64_t folded = 0;
@@ -98,9 +103,16 @@ const World& world() {
       v.classes.set(static_cast<std::size_t>(c));
     }
     v.folded = engine::fold_classes(v.classes);
-    const engine::Scene scene(engine::Camera::ortho_z(vol->dims(), vol->spacing()), {{vol, 1, "full"}}, tf,
-                              engine::SceneOptions{});
+    v.scene = std::make_unique<engine::Scene>(engine::Camera::ortho_z(vol->dims(), vol->spacing()),
+                                              std::vector<engine::LevelSpec>{{vol, 1, "full"}}, tf, engine::SceneOptions{});
+    const engine::Scene& scene = *v.scene;
     const engine::SceneState state;
+    v.renderer = engine::make_renderer(engine::Method::vp, scene, state, engine::RendererOptions{});
+    engine::Counters rc;
+    v.renderer->render(rc);
+    v.edit.region = engine::Region{0, 0, scene.width(), scene.height(), nullptr};
+    v.edit.classes = v.classes;
+    v.edit.factor = 0.0;
     v.width = scene.width();
     v.height = scene.height();
     engine::PlaneConfig pc;
@@ -200,7 +212,13 @@ void BM_Layout(benchmark::State& st) {
   const double to_colour = 1.0 / (255.0 * cells), to_alpha = 1.0 / cells;
   for (auto _ : st) {
     double seconds = 0.0;
-    if (which == 0) {
+    if (which == 4) {
+      auto r = w.renderer->clone();
+      engine::Counters c;
+      const auto t0 = clock_type::now();
+      r->edit(w.edit, c);
+      seconds = std::chrono::duration<double>(clock_type::now() - t0).count();
+    } else if (which == 0) {
       engine::VirtualPlane v = w.plane->clone();
       const auto t0 = clock_type::now();
       rows(w.height, [&](int y0, int y1) {
@@ -252,11 +270,11 @@ void BM_Layout(benchmark::State& st) {
     st.SetIterationTime(seconds);
   }
   st.counters["records"] = double(w.hot.size());
-  st.SetLabel(which == 0 ? "plane" : which == 1 ? "hot12" : which == 2 ? "hot12+ids+products" : "read12");
+  st.SetLabel(which == 4 ? "renderer" : which == 0 ? "plane" : which == 1 ? "hot12" : which == 2 ? "hot12+ids+products" : "read12");
 }
 
 }  // namespace
 
-BENCHMARK(BM_Layout)->DenseRange(0, 3)->Unit(benchmark::kMillisecond)->UseManualTime()->Iterations(9)->Repetitions(3)->ReportAggregatesOnly(true);
+BENCHMARK(BM_Layout)->DenseRange(0, 4)->Unit(benchmark::kMillisecond)->UseManualTime()->Iterations(9)->Repetitions(3)->ReportAggregatesOnly(true);
 
 BENCHMARK_MAIN();
