@@ -600,7 +600,7 @@ bad "vdb damaged length field named" "grid descriptor 1: instance parent name le
 bad "max-memory volume" "--max-memory" render sloth.vdb --max-memory 1M --out bad.png
 bad "max-memory syntax" "--max-memory" info sloth.vdb --max-memory 12X
 bad "max-memory zero" "--max-memory" info sloth.vdb --max-memory 0
-bad "max-memory plane" "more than the memory limit" render sloth.vdb --method vp --rate 64 --max-memory 100M --out bad.png
+bad "max-memory plane" "more than the memory limit" render sloth.vdb --method vp --rate 64 --max-memory 40M --out bad.png
 bad "max-memory phantom" "--max-memory" phantom --kind sloth --scale 4 --max-memory 64M --out bad.vdb
 printf '{"dims": [2048, 1024, 1024], "type": "u8", "endian": "little", "spacing": [1, 1, 1]}' >big.raw.json
 : >big.raw
