@@ -910,10 +910,10 @@ class RunPlane final : public VirtualPlane::Impl {
     std::size_t a = sel.id_lo > r[0].id ? lower_bound(b, sel.id_lo) : 0;
     const std::size_t end = open_hi || r[b.size - 1].id <= sel.id_hi ? b.size : lower_bound(b, sel.id_hi + 1);
     // Records [a, end) are those in the depth range: only the class is left
-    // to test, exactly, by the selection's words.
-    // The new opacity of a record, captured by value (the pass writes
-    // records through a pointer the compiler cannot tell from the captures);
-    // a reduction to 0, Table I's and the commonest, without the multiply.
+    // to test, exactly, by the selection's words. `scaled` gives a record's
+    // new opacity, its captures by value (the pass writes records through a
+    // pointer the compiler cannot tell from captured references); a
+    // reduction to 0, Table I's and the commonest, needs no multiply.
     const auto run = [&](auto scaled) {
       while (a < end && scaled(r[a]) == r[a].opacity) ++a;
       if (a == end) return;

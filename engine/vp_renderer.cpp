@@ -86,8 +86,11 @@ class VpRenderer final : public Renderer {
                  if (p.dropped_from != UINT32_MAX) note_dropped(p.dropped_from, end);
                  if (!p.edited) continue;
                  ++c.pixels;
-                 // A full net's ray is not continued (continue_ray), and the
-                 // plane said so without a second look at the block.
+                 // Rays that stop at the full net (carry policy): a full
+                 // net's transmittance is below full_below(), which is
+                 // continue_stop_, so its ray is not continued, and the
+                 // plane said so without a second look at the block. (Rays
+                 // kept to the threshold go on behind a full net.)
                  if (p.full && config_.stop_at_full) continue;
                  continue_ray(p.x, p.y, c);
                }
@@ -221,12 +224,6 @@ class VpRenderer final : public Renderer {
   }
 
   void continue_ray(int x, int y, Counters& c) {
-    // Rays that stop at the full net (carry policy): a full net's
-    // transmittance is below full_below(), which is continue_stop_, so its
-    // ray is not continued; the header says so without the block's last
-    // prefix product. (Rays kept to the threshold go on behind a full net.)
-    if (config_.stop_at_full && ends_[index(x, y)].terminated && plane_->filled(x, y) == plane_->cells_per_pixel())
-      return;
     continue_reopened(*plane_, ends_[index(x, y)], x, y, continue_stop_, c, walker(x, y, c));
   }
 
