@@ -117,9 +117,7 @@ inline SampleRecord record(const Sample& s) {
   SampleRecord r{};
   r.opacity = static_cast<float>(sanitize_opacity(s.opacity));
   r.id = s.id;
-  r.rgb[0] = quantize_channel(s.colour.r);
-  r.rgb[1] = quantize_channel(s.colour.g);
-  r.rgb[2] = quantize_channel(s.colour.b);
+  quantize_rgb(s.colour, r.rgb);
   r.class_id = s.class_id;
   r.count = 0;
   r.slot = no_slot;

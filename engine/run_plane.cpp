@@ -30,11 +30,13 @@
 #include <atomic>
 #include <bit>
 #include <cmath>
+#include <cstddef>
 #include <cstring>
 #include <limits>
 #include <mutex>
 #include <new>
 #include <stdexcept>
+#include <type_traits>
 
 #include <sys/mman.h>
 
@@ -180,6 +182,45 @@ class Arena {
   std::vector<Chunk> chunks_;
 };
 
+// A plane's per-pixel arrays (block pointers, class masks), zeroed, from
+// the chunk cache: as vectors they were mapped and faulted in afresh by
+// every plane (glibc maps blocks this large and gives them back when they
+// are freed), which was 0.7 ms of serial page faults in a Table I render
+// that takes 31 ms; the cache's chunks come back mapped.
+template <class T>
+class PixelArray {
+  static_assert(std::is_trivially_copyable_v<T>);
+
+ public:
+  explicit PixelArray(std::size_t n) : n_(n) {
+    if (n_ == 0) return;
+    chunk_ = ChunkCache::instance().take((n_ * sizeof(T) + 4095) & ~std::size_t(4095));
+    std::memset(chunk_.mem, 0, n_ * sizeof(T));
+  }
+  PixelArray(const PixelArray& o) : PixelArray(o.n_) { *this = o; }
+  PixelArray& operator=(const PixelArray& o) {
+    if (this == &o) return *this;
+    if (n_ != o.n_) throw std::logic_error("virtual plane: pixel arrays of different sizes");
+    if (n_) std::memcpy(chunk_.mem, o.chunk_.mem, n_ * sizeof(T));
+    return *this;
+  }
+  ~PixelArray() {
+    if (chunk_.mem) ChunkCache::instance().give(chunk_);
+  }
+  T* data() { return reinterpret_cast<T*>(chunk_.mem); }
+  const T* data() const { return reinterpret_cast<const T*>(chunk_.mem); }
+  std::size_t size() const { return n_; }
+  std::size_t bytes() const { return chunk_.size; }
+  T& operator[](std::size_t i) { return data()[i]; }
+  const T& operator[](std::size_t i) const { return data()[i]; }
+  const T* begin() const { return data(); }
+  const T* end() const { return data() + n_; }
+
+ private:
+  std::size_t n_;
+  Chunk chunk_{nullptr, 0, false};
+};
+
 // A pass's change to a block's colour sums, kept in registers: the
 // records the pass writes may alias the header as far as the compiler
 // knows, so adding to Block::sum per record went through memory (+40 % on
@@ -317,8 +358,8 @@ class RunPlane final : public VirtualPlane::Impl {
         carry_(n_),
         scale_(n_),
         truncate_(c.stop_at_full && c.policy == Policy::carry),
-        pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height), nullptr),
-        masks_(pixels_.size(), 0) {}
+        pixels_(static_cast<std::size_t>(c.width) * static_cast<std::size_t>(c.height)),
+        masks_(pixels_.size()) {}
 
   std::size_t fill(int x, int y, std::span<const Sample> in) override {
     if (in.empty()) return 0;
@@ -327,27 +368,73 @@ class RunPlane final : public VirtualPlane::Impl {
     plane_detail::check_fill(in, bp && bp->size ? std::int64_t(bp->recs()[bp->size - 1].id) : -1);
     reserve(bp, (bp ? bp->size : 0) + in.size());
     Block& b = *bp;
-    SampleRecord* r = b.recs();
+    // The header's fields and the colour sums stay in locals during the
+    // loop: the records it writes may alias the header as far as the
+    // compiler knows, and a size, class mask and sums stored and reloaded
+    // per sample were half the fill's time (results/README.md).
+    SampleRecord* const r = b.recs();
+    double* const marks = b.marks();
+    std::uint32_t size = b.size;
+    std::uint64_t classes = b.classes;
     double t = b.t();
-    int filled = b.filled;
-    const int before = filled;
-    ColourDelta colour;
-    for (std::size_t i = 0; i < in.size(); ++i) {
-      SampleRecord q = record(in[i]);
-      t = absorb(t, q.opacity);
-      int c = filled;
-      if (filled < n_) c = carry() ? carry_filled(t, n_) : filled + paper_share(n_ - filled, q.opacity);
-      q.count = static_cast<std::uint16_t>(c - filled);
-      q.slot = static_cast<std::uint16_t>(c);
-      colour.add(q, c - filled);
-      filled = c;
-      b.classes |= class_bit(q.class_id);
-      b.mark(b.size, t);
-      r[b.size++] = q;
-    }
+    const int before = b.filled;
+    const int n = n_;
+    const auto run = [&](auto carry_policy) {
+      int filled = before;
+#if defined(__SSE2__)
+      // The colour sums in three int32 lanes: a channel (<= 255) times the
+      // count (<= 4096) by one pmaddwd, the upper halves being zero.
+      __m128i sums = _mm_setzero_si128();
+#else
+      std::uint32_t sums[3] = {0, 0, 0};
+#endif
+      for (const Sample& s : in) {
+        SampleRecord q;
+        q.opacity = static_cast<float>(sanitize_opacity(s.opacity));
+        q.id = s.id;
+#if defined(__SSE2__)
+        const __m128i lanes = quantize_lanes(s.colour);
+        // rgb and class_id are four adjacent bytes of the record.
+        const std::uint32_t word = pack_lanes(lanes) | std::uint32_t(s.class_id) << 24;
+        static_assert(offsetof(SampleRecord, class_id) == offsetof(SampleRecord, rgb) + 3);
+        std::memcpy(q.rgb, &word, 4);
+#else
+        quantize_rgb(s.colour, q.rgb);
+        q.class_id = s.class_id;
+#endif
+        t = absorb(t, q.opacity);
+        int c;
+        if constexpr (decltype(carry_policy)::value)
+          c = carry_filled(t, n);  // non-decreasing along a ray, and N once full
+        else
+          c = filled < n ? filled + paper_share(n - filled, q.opacity) : filled;
+        const auto k = static_cast<std::uint32_t>(c - filled);
+        q.count = static_cast<std::uint16_t>(k);
+        q.slot = static_cast<std::uint16_t>(c);
+#if defined(__SSE2__)
+        sums = _mm_add_epi32(sums, _mm_madd_epi16(lanes, _mm_set1_epi32(static_cast<int>(k))));
+#else
+        for (int ch = 0; ch < 3; ++ch) sums[ch] += k * q.rgb[ch];
+#endif
+        filled = c;
+        classes |= class_bit(s.class_id);
+        if (size % Block::stride == Block::stride - 1) marks[size / Block::stride] = t;
+        r[size++] = q;
+      }
+#if defined(__SSE2__)
+      alignas(16) std::uint32_t add[4];
+      _mm_store_si128(reinterpret_cast<__m128i*>(add), sums);
+#else
+      const std::uint32_t* add = sums;
+#endif
+      for (int ch = 0; ch < 3; ++ch) b.sum[ch] += add[ch];
+      return filled;
+    };
+    const int filled = carry() ? run(std::true_type{}) : run(std::false_type{});
+    b.size = size;
+    b.classes = classes;
     b.filled = static_cast<std::uint16_t>(filled);
-    colour.apply(b.sum);
-    masks_[index(x, y)] = b.classes;
+    masks_[index(x, y)] = classes;
     return static_cast<std::size_t>(filled - before);
   }
 
@@ -568,7 +655,7 @@ class RunPlane final : public VirtualPlane::Impl {
   PlaneBytes bytes() const override {
     PlaneBytes pb;
     std::size_t live = 0;
-    pb.index = pixels_.capacity() * sizeof(Block*);
+    pb.index = pixels_.bytes() + masks_.bytes();
     for (const Block* b : pixels_) {
       if (!b) continue;
       pb.samples += b->size * sizeof(SampleRecord);
@@ -1076,8 +1163,8 @@ class RunPlane final : public VirtualPlane::Impl {
   plane_detail::PixelScale scale_;
   bool truncate_;
   Arena arena_;
-  std::vector<Block*> pixels_;
-  std::vector<std::uint64_t> masks_;  // each pixel's Block::classes, beside the pointer
+  PixelArray<Block*> pixels_;  // zeroed: a null pointer is a pixel without a block
+  PixelArray<std::uint64_t> masks_;  // each pixel's Block::classes, beside the pointer
 };
 
 }  // namespace

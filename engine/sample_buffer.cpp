@@ -8,9 +8,11 @@ namespace vplane::engine {
 
 SampleNodeData make_node(const Sample& s) {
   SampleNodeData n;
-  n.r = quantize_channel(s.colour.r);
-  n.g = quantize_channel(s.colour.g);
-  n.b = quantize_channel(s.colour.b);
+  std::uint8_t rgb[3];
+  quantize_rgb(s.colour, rgb);
+  n.r = rgb[0];
+  n.g = rgb[1];
+  n.b = rgb[2];
   n.class_id = s.class_id;
   n.opacity = static_cast<float>(sanitize_opacity(s.opacity));
   n.object_num = static_cast<std::int32_t>(s.id);

@@ -8,6 +8,7 @@
 #include <atomic>
 #include <cmath>
 #include <cstdlib>
+#include <cstring>
 #include <new>
 #include <limits>
 #include <random>
@@ -1087,4 +1088,53 @@ TEST(PixelScale, EqualsTheDivisionForEverySumAndK) {
       ASSERT_EQ(p.a, static_cast<float>(filled / double(n))) << "K = " << k << ", filled " << filled;
     }
   }
+}
+
+// The fill quantizes the three channels in SSE2 lanes (quantize_rgb) and
+// clamps by selects (quantize_channel): both must give lround(255 c) of the
+// float product, 0 for NaN and c <= 0, 255 for c >= 1. Checked on every
+// float within 4096 ulps of each rounding boundary (n + 1/2) / 255 and of
+// each level n / 255, on 2^20 random bit patterns (NaN, Inf, negatives,
+// huge values among them) and on the special values.
+TEST(Quantize, LanesAndSelectsEqualLroundOfTheProduct) {
+  const auto reference = [](float c) -> int {
+    if (!(c > 0.0f)) return 0;
+    if (c >= 1.0f) return 255;
+    return static_cast<int>(std::lround(static_cast<double>(c * 255.0f)));
+  };
+  std::size_t checked = 0;
+  const auto check = [&](float a, float b, float c) {
+    std::uint8_t rgb[3];
+    quantize_rgb(glm::vec3(a, b, c), rgb);
+    const float v[3] = {a, b, c};
+    for (int ch = 0; ch < 3; ++ch) {
+      ASSERT_EQ(int(quantize_channel(v[ch])), reference(v[ch])) << "c = " << v[ch];
+      ASSERT_EQ(int(rgb[ch]), reference(v[ch])) << "channel " << ch << ", c = " << v[ch];
+    }
+    ++checked;
+  };
+  const auto next = [](float x, int k) {
+    for (; k > 0; --k) x = std::nextafter(x, 2.0f);
+    for (; k < 0; ++k) x = std::nextafter(x, -2.0f);
+    return x;
+  };
+  for (int n = 0; n <= 255; ++n)
+    for (const double centre : {(n + 0.5) / 255.0, n / 255.0}) {
+      float x = next(static_cast<float>(centre), -4096);
+      for (int k = 0; k <= 8192; ++k, x = std::nextafter(x, 2.0f)) check(x, next(x, 1), next(x, -1));
+    }
+  std::mt19937 rng(7);
+  for (int i = 0; i < (1 << 20); ++i) {
+    float v[3];
+    for (float& f : v) {
+      const std::uint32_t bits = rng();
+      std::memcpy(&f, &bits, sizeof f);
+    }
+    check(v[0], v[1], v[2]);
+  }
+  const float inf = std::numeric_limits<float>::infinity(), nan = std::numeric_limits<float>::quiet_NaN();
+  check(nan, inf, -inf);
+  check(-0.0f, 0.0f, 1.0f);
+  check(std::numeric_limits<float>::denorm_min(), std::numeric_limits<float>::max(), -nan);
+  EXPECT_GT(checked, std::size_t(5) << 20);
 }
