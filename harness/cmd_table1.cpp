@@ -96,10 +96,11 @@ Protocol table1_protocol(int scale, int runs, const engine::PlaneConfig& plane, 
 }
 
 int cmd_table1(Args& args) {
-  args.accept({"scale", "runs", "warmup", "out", "rate", "layout", "policy", "path", "sb-samples", "vp-rays"}, {"no-images"});
+  args.accept({"scale", "runs", "warmup", "min-seconds", "out", "rate", "layout", "policy", "path", "sb-samples", "vp-rays"},
+              {"no-images"});
   if (args.help()) {
     std::printf(
-        "usage: vplane table1 [--scale S] [--runs N] [--warmup W] [--out DIR] [--rate K]\n"
+        "usage: vplane table1 [--scale S] [--runs N] [--warmup W] [--min-seconds T] [--out DIR] [--rate K]\n"
         "                     [--layout compact|faithful] [--policy carry|paper] [--sb-samples all|visible]\n"
         "                     [--vp-rays full|threshold|keep]\n\n"
         "The paper's Table I on the sloth phantom (scale S, default 1): the data averaged in pairs\n"
@@ -107,7 +108,9 @@ int cmd_table1(Args& args) {
         "(and the heart, which (c) needs) in the middle part of the body; (c) intensification of the\n"
         "heart x 3; (d) refinement of the part in front of the heart from the full data. Regions come\n"
         "from the phantom's geometry. vp, sb, sb-array and exact, each step the median of N runs\n"
-        "(default 5) after W warm-up runs (default 1), methods interleaved. Writes DIR/table1.csv,\n"
+        "(default 5) after W warm-up runs (default 1), methods interleaved; a step then runs again\n"
+        "until its fastest method has spent T seconds in timed runs (default 1; at most 20 N runs),\n"
+        "so that the ratios of the 40-microsecond edits are medians of hundreds of runs. Writes DIR/table1.csv,\n"
         "DIR/table1.md and the step images in DIR/table1/ (DIR default: results, or\n"
         "$VPLANE_ROOT/results under harness/run); harness/plots.py table1 makes table1.png.\n"
         "--vp-rays: where vp's rays stop: full (default) a reserve behind where the net is full (at a\n"
@@ -126,6 +129,7 @@ int cmd_table1(Args& args) {
   Protocol p = table1_protocol(scale, runs, pc, keep, rays);
   RunOptions ro;
   ro.warmup = static_cast<int>(args.get_int("warmup", 1, 0, 100));
+  ro.min_step_seconds = args.get_double("min-seconds", 1.0, 0.0, 60.0);
   ro.out = args.flag("no-images") ? "" : (fs::path(out) / "table1").string();
   if (ro.out.empty()) {
     std::error_code ec;
@@ -160,13 +164,17 @@ int cmd_table1(Args& args) {
                    ", continuing a ray when an edit reopens cells past it"
              : rays == engine::VpRays::threshold ? "at the same threshold, dropping what an edit leaves behind a full net"
                                                  : "at the same threshold, keeping everything")
-     << " (`--vp-rays " << engine::vp_rays_name(rays) << "`). Each step: median of " << runs << " runs after " << ro.warmup
-     << " warm-up, methods interleaved; steps apply cumulatively. Made by `harness/run table1"
+     << " (`--vp-rays " << engine::vp_rays_name(rays) << "`). Each step: median of at least " << runs << " runs (then more, up to " << 20 * runs
+     << ", until the fastest method has spent " << fmt(ro.min_step_seconds, 3) << " s in timed runs; the counts are below) after " << ro.warmup
+     << " warm-up, methods interleaved; steps apply cumulatively. Ratios are medians of the ratios run by run "
+        "(the methods of a run are timed back to back, so the machine's drift between runs cancels; quartiles "
+        "below). Made by `harness/run table1"
      << (scale != 1 ? " --scale " + std::to_string(scale) : std::string()) << "`.\n\n"
      << "| step | paper VP s | paper SB s | paper (SB-VP)/VP | vp s | sb s | sb-array s | exact s | (sb-vp)/vp | "
         "(sb-array-vp)/vp | exact/vp |\n"
      << "|---|---:|---:|---:|---:|---:|---:|---:|---:|---:|---:|\n";
   std::vector<std::string> missed;
+  std::ostringstream spread;  // the quartiles of the ratios run by run
   for (const PaperRow& pr : paper) {
     const MethodStep *vp = run.find(pr.step, "vp"), *sb = run.find(pr.step, "sb"), *sa = run.find(pr.step, "sb-array"),
                      *ex = run.find(pr.step, "exact");
@@ -175,10 +183,14 @@ int cmd_table1(Args& args) {
       continue;
     }
     const double v = vp->median(), b = sb->median(), a = sa->median(), e = ex->median();
-    const double acc_b = 100.0 * (b - v) / v, acc_a = 100.0 * (a - v) / v;
+    const PairedRatio rb = paired_ratio(*sb, *vp), ra = paired_ratio(*sa, *vp), re = paired_ratio(*ex, *vp);
+    const double acc_b = 100.0 * (rb.median - 1.0), acc_a = 100.0 * (ra.median - 1.0);
     md << "| " << pr.step << " | " << pr.vp << " | " << pr.sb << " | " << pct(pr.accel) << " | " << fmt(v) << " | "
        << fmt(b) << " | " << fmt(a) << " | " << fmt(e) << " | " << pct(acc_b) << " | " << pct(acc_a) << " | "
-       << fmt(e / v, 3) << " |\n";
+       << fmt(re.median, 3) << " |\n";
+    spread << "| " << pr.step << " | " << pct(100.0 * (rb.q1 - 1.0)) << " to " << pct(100.0 * (rb.q3 - 1.0)) << " | "
+           << pct(100.0 * (ra.q1 - 1.0)) << " to " << pct(100.0 * (ra.q3 - 1.0)) << " | " << fmt(re.q1, 3) << " to "
+           << fmt(re.q3, 3) << " | " << ra.runs << " |\n";
     // The targets: the paper's ratio against both buffers (refinement: 50 %,
     // where the paper's 153.6 % came from its slower sampling), the initial
     // render no slower than exact, every edit 30 x faster than re-rendering.
@@ -188,13 +200,16 @@ int cmd_table1(Args& args) {
                                                                   : " (paper " + pct(pr.accel) + ")";
     if (acc_b < want) missed.push_back(std::string(pr.step) + ": vp vs sb " + pct(acc_b) + of);
     if (acc_a < want) missed.push_back(std::string(pr.step) + ": vp vs sb-array " + pct(acc_a) + of);
-    if (initial && v > e)
-      missed.push_back("initial: vp takes " + fmt(v / e, 3) + " x exact's time (target: no slower)");
-    if (!initial && e < 30.0 * v)
-      missed.push_back(std::string(pr.step) + ": vp only " + fmt(e / v, 3) + " x faster than re-rendering (target 30)");
+    if (initial && re.median < 1.0)
+      missed.push_back("initial: vp takes " + fmt(1.0 / re.median, 3) + " x exact's time (target: no slower)");
+    if (!initial && re.median < 30.0)
+      missed.push_back(std::string(pr.step) + ": vp only " + fmt(re.median, 3) + " x faster than re-rendering (target 30)");
     if (vp->outside_bound > 0)
       missed.push_back(std::string(pr.step) + ": " + std::to_string(vp->outside_bound) + " vp pixels outside the bound");
   }
+  md << "\nThe ratios run by run, first to third quartile:\n\n| step | (sb-vp)/vp | (sb-array-vp)/vp | exact/vp | runs |\n"
+     << "|---|---:|---:|---:|---:|\n"
+     << spread.str();
   md << "\nCounters and bytes:\n\n| step | method | samples | cells written | nodes visited | rays continued | bytes | rmse | "
         "max error | pixels outside bound |\n|---|---|---:|---:|---:|---:|---:|---:|---:|---:|\n";
   for (const MethodStep& r : run.rows)
@@ -223,10 +238,18 @@ int cmd_table1(Args& args) {
     std::fprintf(stderr, "vplane: table1: interrupted by %s; no step finished, nothing written\n", interrupt_name());
     return 130;
   }
+  // Every timed run, so that the ratios run by run can be checked and redone.
+  std::ostringstream runs_csv;
+  runs_csv << info.csv_comment() << "step,method,run,seconds\n";
+  for (const MethodStep& r : run.rows)
+    for (std::size_t i = 0; i < r.seconds.size(); ++i)
+      runs_csv << r.step << "," << r.method << "," << i << "," << fmt(r.seconds[i], 9) << "\n";
   datasets::write_file_atomically((fs::path(out) / "table1.csv").string(), [&](std::ostream& o) { o << csv.str(); });
+  datasets::write_file_atomically((fs::path(out) / "table1-runs.csv").string(),
+                                  [&](std::ostream& o) { o << runs_csv.str(); });
   datasets::write_file_atomically((fs::path(out) / "table1.md").string(), [&](std::ostream& o) { o << md.str(); });
   std::printf("%s", md.str().c_str());
-  std::printf("wrote %s/table1.csv and table1.md\n", out.c_str());
+  std::printf("wrote %s/table1.csv, table1-runs.csv and table1.md\n", out.c_str());
   if (run.interrupted) {
     std::fprintf(stderr, "vplane: table1: interrupted by %s; the finished steps are in %s/table1.csv\n",
                  interrupt_name(), out.c_str());

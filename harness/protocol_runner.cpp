@@ -1,6 +1,7 @@
 #include "harness/protocol_runner.h"
 
 #include <algorithm>
+#include <limits>
 #include <chrono>
 #include <cstdio>
 #include <filesystem>
@@ -98,6 +99,27 @@ double MethodStep::median() const { return seconds.empty() ? 0.0 : harness::medi
 double MethodStep::min() const { return seconds.empty() ? 0.0 : *std::min_element(seconds.begin(), seconds.end()); }
 double MethodStep::max() const { return seconds.empty() ? 0.0 : *std::max_element(seconds.begin(), seconds.end()); }
 
+PairedRatio paired_ratio(const MethodStep& num, const MethodStep& den) {
+  PairedRatio r;
+  std::vector<double> q;
+  for (std::size_t i = 0; i < std::min(num.seconds.size(), den.seconds.size()); ++i)
+    if (den.seconds[i] > 0.0) q.push_back(num.seconds[i] / den.seconds[i]);
+  if (q.empty()) return r;
+  std::sort(q.begin(), q.end());
+  // Quantiles by linear interpolation between order statistics.
+  const auto at = [&](double f) {
+    const double pos = f * double(q.size() - 1);
+    const auto lo = static_cast<std::size_t>(pos);
+    const std::size_t hi = std::min(lo + 1, q.size() - 1);
+    return q[lo] + (q[hi] - q[lo]) * (pos - double(lo));
+  };
+  r.median = at(0.5);
+  r.q1 = at(0.25);
+  r.q3 = at(0.75);
+  r.runs = q.size();
+  return r;
+}
+
 const MethodStep* ProtocolRun::find(const std::string& step, const std::string& method) const {
   for (const auto& r : rows)
     if (r.step == step && r.method == method) return &r;
@@ -151,7 +173,21 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
   for (std::size_t k = 0; k < steps.size(); ++k) {
     const ResolvedStep& s = steps[k];
     std::vector<MethodStep> rows(p.methods.size());
-    for (int run_i = -options.warmup; run_i < p.runs && !interrupted(); ++run_i)
+    std::vector<std::unique_ptr<engine::Renderer>> last(p.methods.size());  // each method's latest run
+    // The protocol's runs, then more while the fastest method's timed
+    // seconds are below the budget (RunOptions::min_step_seconds).
+    const auto more = [&](int done) {
+      if (done < p.runs) return true;
+      if (done >= p.runs * std::max(1, options.max_runs_factor)) return false;
+      double fastest = std::numeric_limits<double>::infinity();
+      for (const MethodStep& r : rows) {
+        double sum = 0.0;
+        for (double x : r.seconds) sum += x;
+        fastest = std::min(fastest, sum);
+      }
+      return fastest < options.min_step_seconds;
+    };
+    for (int run_i = -options.warmup; (run_i < 0 || more(run_i)) && !interrupted(); ++run_i)
       for (std::size_t m = 0; m < p.methods.size() && !interrupted(); ++m) {
         std::unique_ptr<engine::Renderer> r =
             k == 0 ? engine::make_renderer(p.methods[m], scene, setup.state, ro) : current[m]->clone();
@@ -162,8 +198,15 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
         if (run_i < 0) continue;  // warm-up
         rows[m].seconds.push_back(secs);
         rows[m].counters = c;
-        if (run_i + 1 == p.runs) current[m] = std::move(r);
+        last[m] = std::move(r);
       }
+    // A step is whole when every method has its runs (an interrupt may
+    // stop a run half way: the methods' run counts then differ).
+    bool whole = !interrupted();
+    for (std::size_t m = 0; m < p.methods.size(); ++m)
+      if (static_cast<int>(rows[m].seconds.size()) < p.runs || !last[m]) whole = false;
+    if (whole)
+      for (std::size_t m = 0; m < p.methods.size(); ++m) current[m] = std::move(last[m]);
     if (interrupted()) {  // this step is not whole: keep the finished ones only
       run.interrupted = true;
       for (std::size_t u = k; u < steps.size(); ++u) run.unfinished.push_back(steps[u].step->name);

@@ -34,6 +34,17 @@ struct MethodStep {
   double max() const;
 };
 
+// The ratio num / den of two methods' times in one step, run by run: the
+// methods of a run are timed back to back, so a ratio per run cancels the
+// drift of the machine's speed between runs (a shared VM's medians moved by
+// up to 50 % from run to run) that a ratio of two medians keeps. Median and
+// quartiles over the runs both methods finished.
+struct PairedRatio {
+  double median = 0.0, q1 = 0.0, q3 = 0.0;
+  std::size_t runs = 0;
+};
+PairedRatio paired_ratio(const MethodStep& num, const MethodStep& den);
+
 struct ProtocolRun {
   std::string volume_name, camera, level;
   datasets::Dims dims;
@@ -51,6 +62,12 @@ struct RunOptions {
   std::string out;          // images go here (STEP-METHOD.exr/.png, STEP-vp-error.png); empty: none
   int warmup = 0;           // untimed runs of each step and method first
   bool keep_images = false;  // fill MethodStep::image
+  // After the protocol's runs, a step goes on with more (interleaved as
+  // before) until its fastest method has spent this many seconds in timed
+  // runs, or until max_runs_factor x the protocol's runs: a 40 us edit
+  // timed 15 times gave ratios whose quartiles spanned 3 x on a shared VM.
+  double min_step_seconds = 0.0;
+  int max_runs_factor = 20;
 };
 
 // Loads the volume (or makes the phantom), builds the scene, checks every

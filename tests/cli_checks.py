@@ -13,6 +13,12 @@ import sys
 SB_BOUND = 0.5 / 255 + 2e-6  # 8-bit colours: half a step, plus float round-off
 
 
+def median(v):
+    v = sorted(v)
+    n = len(v)
+    return v[n // 2] if n % 2 else 0.5 * (v[n // 2 - 1] + v[n // 2])
+
+
 def rows(path):
     with open(path) as f:
         return list(csv.DictReader(line for line in f if not line.startswith("#")))
@@ -106,7 +112,26 @@ def table1(d):
         vp, sb = float(c[1]), float(c[2])
         if abs(pct(c[3]) - 100 * (sb - vp) / vp) > 0.051:
             raise ValueError(f"table1.md {c[0]}: paper ratio {c[3]} against {vp} and {sb} s")
-    check_acceleration(rs, main, 4, 8, "table1.md")
+    # The ratios are medians of the ratios run by run (table1-runs.csv),
+    # each run's methods timed back to back.
+    per_run = {}
+    for r in rows(f"{d}/table1-runs.csv"):
+        per_run.setdefault((r["step"], r["method"]), []).append(float(r["seconds"]))
+    for r in rs:
+        if len(per_run.get((r["step"], r["method"]), [])) != int(r["runs"]):
+            raise ValueError(f"table1-runs.csv {r['step']} {r['method']}: not {r['runs']} runs")
+        if abs(median(per_run[(r["step"], r["method"])]) - float(r["median_s"])) > 1e-5 * float(r["median_s"]) + 1e-9:
+            raise ValueError(f"table1-runs.csv {r['step']} {r['method']}: its median is not table1.csv's")
+    for c in main:
+        step = c[0]
+        vp = per_run[(step, "vp")]
+        for k, m in enumerate(("sb", "sb-array")):
+            other = per_run[(step, m)]
+            want = 100 * (median([o / v for o, v in zip(other, vp)]) - 1)
+            got = pct(c[8 + k])
+            half_digit = 0.5 * 10 ** (math.floor(math.log10(max(abs(want), 1e-9))) - 3)
+            if abs(got - want) > 1.01 * max(half_digit, 0.05) + 1e-4 * abs(want):
+                raise ValueError(f"table1.md {step}: ({m} - vp) / vp is {got} %, the runs give {want:.4g} %")
 
 
 def main():

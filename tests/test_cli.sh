@@ -538,10 +538,11 @@ if in_part harness; then
 need_sloth
 # table1 and memory: quick runs, their files, and bad input.
 mkdir t1 mem
-ok "table1" table1 --runs 1 --warmup 0 --no-images --out t1 2>/dev/null
-expect_markdown "table1 stdout" t1/table1.md && expect_stdout "table1 names its files" "wrote t1/table1.csv and table1.md"
+ok "table1" table1 --runs 2 --warmup 0 --min-seconds 0 --no-images --out t1 2>/dev/null
+expect_markdown "table1 stdout" t1/table1.md && expect_stdout "table1 names its files" "wrote t1/table1.csv, table1-runs.csv and table1.md"
 # Rows, timings and errors as for the protocol; the paper's ratio column
-# agrees with its seconds, and ours with the CSV's medians.
+# agrees with its seconds, and ours with the medians of the ratios run by
+# run (table1-runs.csv).
 if [ "$(grep -vc '^#' t1/table1.csv)" -eq 17 ] && grep -q '^step,method,median_s,min_s,max_s,samples,cells_written,bytes,rmse,max_abs_error' t1/table1.csv &&
   grep -q '^## Targets' t1/table1.md && grep -q 'vp-rays full' t1/table1.md; then
   passed=$((passed + 1)); else fail "table1: table1.csv or table1.md incomplete"; fi
@@ -555,6 +556,7 @@ rm -rf t1 mem
 bad "table1 bad scale" "--scale" table1 --scale 9 --no-images --out .
 bad "table1 bad rate" "--rate" table1 --rate 1 --no-images --out .
 bad "table1 bad vp rays" "--vp-rays" table1 --vp-rays sideways --no-images --out .
+bad "table1 bad min-seconds" "--min-seconds" table1 --min-seconds -1 --no-images --out .
 bad "memory bad size" "--size" memory --size 1 --out .
 bad "memory missing directory" "no/dir" memory --out no/dir
 

@@ -15,6 +15,7 @@
 #include "datasets/error.h"
 #include "harness/fit.h"
 #include "harness/image_io.h"
+#include "harness/protocol_runner.h"
 #include "harness/target.h"
 
 namespace fs = std::filesystem;
@@ -145,4 +146,26 @@ TEST(Fits, TimeAndErrorModelsRecoverKnownParameters) {
     EXPECT_NEAR(harness::predict_error(f, 8.0, 0.5),
                 f.value[0] * std::pow(8.0, -f.value[1]) + f.value[2] * std::pow(0.5, f.value[3]), 1e-15);
   }
+}
+
+// Ratios run by run: a drift of the machine's speed that scales both
+// methods of a run alike leaves each run's ratio, and so the median, exact;
+// the ratio of the two medians would not be.
+TEST(PairedRatio, RunByRunRatiosCancelADriftThatMediansKeep) {
+  harness::MethodStep vp, sb;
+  const double drift[] = {1.0, 1.5, 0.7, 2.0, 1.1, 0.9, 1.8};
+  const double ratio[] = {2.0, 2.2, 1.9, 2.1, 2.0, 2.3, 1.8};  // sorted: 1.8 1.9 2.0 2.0 2.1 2.2 2.3
+  for (int i = 0; i < 7; ++i) {
+    vp.seconds.push_back(0.001 * drift[i]);
+    sb.seconds.push_back(0.001 * drift[i] * ratio[i]);
+  }
+  const harness::PairedRatio r = harness::paired_ratio(sb, vp);
+  EXPECT_EQ(r.runs, 7u);
+  EXPECT_NEAR(r.median, 2.0, 1e-12);
+  EXPECT_NEAR(r.q1, 1.95, 1e-12);  // between the 2nd and 3rd of 7 (position 1.5)
+  EXPECT_NEAR(r.q3, 2.15, 1e-12);  // position 4.5
+  // Unequal counts (an interrupted step): the runs both have.
+  sb.seconds.push_back(1.0);
+  EXPECT_EQ(harness::paired_ratio(sb, vp).runs, 7u);
+  EXPECT_EQ(harness::paired_ratio(harness::MethodStep{}, vp).runs, 0u);
 }
