@@ -189,6 +189,7 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
     };
     for (int run_i = -options.warmup; (run_i < 0 || more(run_i)) && !interrupted(); ++run_i)
       for (std::size_t m = 0; m < p.methods.size() && !interrupted(); ++m) {
+        last[m].reset();  // at most one run's renderer beside the step's source (a scale-4 sb is 1 GiB)
         std::unique_ptr<engine::Renderer> r =
             k == 0 ? engine::make_renderer(p.methods[m], scene, setup.state, ro) : current[m]->clone();
         engine::Counters c;
