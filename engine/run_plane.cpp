@@ -405,7 +405,7 @@ class RunPlane final : public VirtualPlane::Impl {
         t = absorb(t, q.opacity);
         int c;
         if constexpr (decltype(carry_policy)::value)
-          c = carry_filled(t, n);  // non-decreasing along a ray, and N once full
+          c = std::max(filled, carry_filled(t, n));  // non-decreasing along a ray (the max only guards that)
         else
           c = filled < n ? filled + paper_share(n - filled, q.opacity) : filled;
         const auto k = static_cast<std::uint32_t>(c - filled);
