@@ -370,8 +370,9 @@ class RunPlane final : public VirtualPlane::Impl {
     Block& b = *bp;
     // The header's fields and the colour sums stay in locals during the
     // loop: the records it writes may alias the header as far as the
-    // compiler knows, and a size, class mask and sums stored and reloaded
-    // per sample were half the fill's time (results/README.md).
+    // compiler knows, so a size, class mask and sums were stored and
+    // reloaded per sample (6 % of the fill's instructions; the quantizer's
+    // lanes below took another 19 %, results/README.md).
     SampleRecord* const r = b.recs();
     double* const marks = b.marks();
     std::uint32_t size = b.size;
