@@ -395,10 +395,12 @@ class RunPlane final : public VirtualPlane::Impl {
         q.id = s.id;
 #if defined(__SSE2__)
         const __m128i lanes = quantize_lanes(s.colour);
-        // rgb and class_id are four adjacent bytes of the record.
+        // rgb and class_id are four adjacent bytes of the record, stored as
+        // one little-endian word.
         const std::uint32_t word = pack_lanes(lanes) | std::uint32_t(s.class_id) << 24;
         static_assert(offsetof(SampleRecord, class_id) == offsetof(SampleRecord, rgb) + 3);
-        std::memcpy(q.rgb, &word, 4);
+        static_assert(std::endian::native == std::endian::little);
+        std::memcpy(reinterpret_cast<unsigned char*>(&q) + offsetof(SampleRecord, rgb), &word, sizeof word);
 #else
         quantize_rgb(s.colour, q.rgb);
         q.class_id = s.class_id;

@@ -109,8 +109,9 @@ int cmd_table1(Args& args) {
         "heart x 3; (d) refinement of the part in front of the heart from the full data. Regions come\n"
         "from the phantom's geometry. vp, sb, sb-array and exact, each step the median of N runs\n"
         "(default 5) after W warm-up runs (default 1), methods interleaved; a step then runs again\n"
-        "until its fastest method has spent T seconds in timed runs (default 1; at most 20 N runs),\n"
-        "so that the ratios of the 40-microsecond edits are medians of hundreds of runs. Writes DIR/table1.csv,\n"
+        "until its fastest method has spent T seconds in timed runs (default 1; at most 20 N runs;\n"
+        "0: exactly N), so that the ratios of the 40-microsecond edits are medians of up to 20 N\n"
+        "runs. Ratios are medians of the ratios run by run. Writes DIR/table1.csv, DIR/table1-runs.csv,\n"
         "DIR/table1.md and the step images in DIR/table1/ (DIR default: results, or\n"
         "$VPLANE_ROOT/results under harness/run); harness/plots.py table1 makes table1.png.\n"
         "--vp-rays: where vp's rays stop: full (default) a reserve behind where the net is full (at a\n"
@@ -164,8 +165,13 @@ int cmd_table1(Args& args) {
                    ", continuing a ray when an edit reopens cells past it"
              : rays == engine::VpRays::threshold ? "at the same threshold, dropping what an edit leaves behind a full net"
                                                  : "at the same threshold, keeping everything")
-     << " (`--vp-rays " << engine::vp_rays_name(rays) << "`). Each step: median of at least " << runs << " runs (then more, up to " << 20 * runs
-     << ", until the fastest method has spent " << fmt(ro.min_step_seconds, 3) << " s in timed runs; the counts are below) after " << ro.warmup
+     << " (`--vp-rays " << engine::vp_rays_name(rays) << "`). Each step: median of "
+     << (ro.min_step_seconds > 0.0
+             ? "at least " + std::to_string(runs) + " runs (then more, up to " +
+                   std::to_string(runs * ro.max_runs_factor) + ", until the fastest method has spent " +
+                   fmt(ro.min_step_seconds, 3) + " s in timed runs; the counts are below)"
+             : std::to_string(runs) + " runs")
+     << " after " << ro.warmup
      << " warm-up, methods interleaved; steps apply cumulatively. Ratios are medians of the ratios run by run "
         "(the methods of a run are timed back to back, so the machine's drift between runs cancels; quartiles "
         "below). Made by `harness/run table1"

@@ -173,23 +173,31 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
   for (std::size_t k = 0; k < steps.size(); ++k) {
     const ResolvedStep& s = steps[k];
     std::vector<MethodStep> rows(p.methods.size());
-    std::vector<std::unique_ptr<engine::Renderer>> last(p.methods.size());  // each method's latest run
     // The protocol's runs, then more while the fastest method's timed
-    // seconds are below the budget (RunOptions::min_step_seconds).
-    const auto more = [&](int done) {
-      if (done < p.runs) return true;
-      if (done >= p.runs * std::max(1, options.max_runs_factor)) return false;
+    // seconds are below the budget (RunOptions::min_step_seconds). Whether
+    // a run is the last is decided before it, from the runs so far (the
+    // fastest method's seconds plus its mean run), so that only the last
+    // run's renderer is kept, in place of its source, as the protocol's
+    // fixed runs always did: one renderer beside the sources at any time
+    // (a scale-4 sample buffer is 1 GiB).
+    const int cap = p.runs * std::max(1, options.max_runs_factor);
+    const auto last_run = [&](int run_i) {
+      const int after = run_i + 1;
+      if (after < p.runs) return false;
+      if (after >= cap) return true;
       double fastest = std::numeric_limits<double>::infinity();
       for (const MethodStep& r : rows) {
         double sum = 0.0;
         for (double x : r.seconds) sum += x;
-        fastest = std::min(fastest, sum);
+        const double mean = r.seconds.empty() ? 0.0 : sum / double(r.seconds.size());
+        fastest = std::min(fastest, sum + mean);
       }
-      return fastest < options.min_step_seconds;
+      return fastest >= options.min_step_seconds;
     };
-    for (int run_i = -options.warmup; (run_i < 0 || more(run_i)) && !interrupted(); ++run_i)
+    bool last = false;
+    for (int run_i = -options.warmup; !last && !interrupted(); ++run_i) {
+      last = run_i >= 0 && last_run(run_i);
       for (std::size_t m = 0; m < p.methods.size() && !interrupted(); ++m) {
-        last[m].reset();  // at most one run's renderer beside the step's source (a scale-4 sb is 1 GiB)
         std::unique_ptr<engine::Renderer> r =
             k == 0 ? engine::make_renderer(p.methods[m], scene, setup.state, ro) : current[m]->clone();
         engine::Counters c;
@@ -199,15 +207,9 @@ ProtocolRun run_protocol(const Protocol& p, const RunOptions& options) {
         if (run_i < 0) continue;  // warm-up
         rows[m].seconds.push_back(secs);
         rows[m].counters = c;
-        last[m] = std::move(r);
+        if (last) current[m] = std::move(r);
       }
-    // A step is whole when every method has its runs (an interrupt may
-    // stop a run half way: the methods' run counts then differ).
-    bool whole = !interrupted();
-    for (std::size_t m = 0; m < p.methods.size(); ++m)
-      if (static_cast<int>(rows[m].seconds.size()) < p.runs || !last[m]) whole = false;
-    if (whole)
-      for (std::size_t m = 0; m < p.methods.size(); ++m) current[m] = std::move(last[m]);
+    }
     if (interrupted()) {  // this step is not whole: keep the finished ones only
       run.interrupted = true;
       for (std::size_t u = k; u < steps.size(); ++u) run.unfinished.push_back(steps[u].step->name);

@@ -1136,5 +1136,5 @@ TEST(Quantize, LanesAndSelectsEqualLroundOfTheProduct) {
   check(nan, inf, -inf);
   check(-0.0f, 0.0f, 1.0f);
   check(std::numeric_limits<float>::denorm_min(), std::numeric_limits<float>::max(), -nan);
-  EXPECT_GT(checked, std::size_t(5) << 20);
+  EXPECT_EQ(checked, std::size_t(256) * 2 * 8193 + (std::size_t(1) << 20) + 3);
 }
