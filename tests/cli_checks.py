@@ -89,12 +89,15 @@ def check_acceleration(rs, table, vp_col, pct_col, where):
         vp = med[(step, "vp")]
         for k, m in enumerate(("sb", "sb-array")):
             want = 100 * (med[(step, m)] - vp) / vp
-            got = pct(c[pct_col + k])
-            # The Markdown rounds to one decimal or to 4 significant digits
-            # (the CSV's medians to 6).
-            half_digit = 0.5 * 10 ** (math.floor(math.log10(max(abs(want), 1e-9))) - 3)
-            if abs(got - want) > 1.01 * max(half_digit, 0.05) + 1e-4 * abs(want):
-                raise ValueError(f"{where} {step}: ({m} - vp) / vp is {got} %, the medians give {want:.4g} %")
+            if not pct_agrees(pct(c[pct_col + k]), want):
+                raise ValueError(f"{where} {step}: ({m} - vp) / vp is {c[pct_col + k]}, the medians give {want:.4g} %")
+
+
+def pct_agrees(got, want):
+    """A percentage as the Markdown rounds it (one decimal or 4 significant
+    digits, from seconds kept to 6 or more) against the one recomputed."""
+    half_digit = 0.5 * 10 ** (math.floor(math.log10(max(abs(want), 1e-9))) - 3)
+    return abs(got - want) <= 1.01 * max(half_digit, 0.05) + 1e-4 * abs(want)
 
 
 def table1(d):
@@ -128,10 +131,8 @@ def table1(d):
         for k, m in enumerate(("sb", "sb-array")):
             other = per_run[(step, m)]
             want = 100 * (median([o / v for o, v in zip(other, vp)]) - 1)
-            got = pct(c[8 + k])
-            half_digit = 0.5 * 10 ** (math.floor(math.log10(max(abs(want), 1e-9))) - 3)
-            if abs(got - want) > 1.01 * max(half_digit, 0.05) + 1e-4 * abs(want):
-                raise ValueError(f"table1.md {step}: ({m} - vp) / vp is {got} %, the runs give {want:.4g} %")
+            if not pct_agrees(pct(c[8 + k]), want):
+                raise ValueError(f"table1.md {step}: ({m} - vp) / vp is {c[8 + k]}, the runs give {want:.4g} %")
 
 
 def main():

@@ -1090,13 +1090,14 @@ TEST(PixelScale, EqualsTheDivisionForEverySumAndK) {
   }
 }
 
-// The fill quantizes the three channels in SSE2 lanes (quantize_rgb) and
-// clamps by selects (quantize_channel): both must give lround(255 c) of the
-// float product, 0 for NaN and c <= 0, 255 for c >= 1. Checked on every
+// The fill quantizes the three channels in SSE2 lanes (quantize_rgb), other
+// callers one channel at a time (quantize_channel): both must give
+// lround(255 c) of the float product, 0 for NaN and c <= 0, 255 for
+// c >= 1. Checked on every
 // float within 4096 ulps of each rounding boundary (n + 1/2) / 255 and of
 // each level n / 255, on 2^20 random bit patterns (NaN, Inf, negatives,
 // huge values among them) and on the special values.
-TEST(Quantize, LanesAndSelectsEqualLroundOfTheProduct) {
+TEST(Quantize, LanesAndScalarEqualLroundOfTheProduct) {
   const auto reference = [](float c) -> int {
     if (!(c > 0.0f)) return 0;
     if (c >= 1.0f) return 255;
