@@ -1005,7 +1005,10 @@ class RunPlane final : public VirtualPlane::Impl {
     // pointer the compiler cannot tell from captured references); a
     // reduction to 0, Table I's and the commonest, needs no multiply.
     const auto run = [&](auto scaled) {
-      while (a < end && scaled(r[a]) == r[a].opacity) ++a;
+      // The records in front of the first one the edit changes: a class
+      // test each (a byte and a bit), the new opacity only for those taken.
+      for (; a < end; ++a)
+        if (words.takes(r[a].class_id) && scaled(r[a]) != r[a].opacity) break;
       if (a == end) return;
       edit(bp, a, end - 1, st, [scaled](std::size_t, SampleRecord& q) {
         const float o = scaled(q);

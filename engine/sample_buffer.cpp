@@ -125,15 +125,22 @@ std::uint64_t NodeArray::replace(std::size_t i, std::uint32_t lo, std::uint32_t 
   auto key_less = [](const Node& n, std::uint32_t v) { return std::uint32_t(n.object_num) < v; };
   const auto a = std::lower_bound(r.begin(), r.end(), lo, key_less);
   const auto b = std::lower_bound(a, r.end(), hi, key_less);
-  const auto pos = a - r.begin();
-  const std::uint64_t removed = static_cast<std::uint64_t>(b - a), moved = static_cast<std::uint64_t>(r.end() - b);
-  r.erase(a, b);
-  std::vector<Node> add;
-  add.reserve(fine.size());
-  for (const Sample& s : fine) add.push_back(make_node(s));
-  r.insert(r.begin() + pos, add.begin(), add.end());
+  const auto pos = static_cast<std::size_t>(a - r.begin());
+  const auto removed = static_cast<std::size_t>(b - a), moved = static_cast<std::size_t>(r.end() - b);
+  const std::size_t n = fine.size(), size = r.size();
+  // In place: the nodes behind move once (no temporary, no second shift),
+  // and the array grows only when the span gains nodes.
+  if (n > removed) {
+    r.resize(size + (n - removed));
+    std::move_backward(r.begin() + static_cast<std::ptrdiff_t>(pos + removed), r.begin() + static_cast<std::ptrdiff_t>(size),
+                       r.end());
+  } else if (n < removed) {
+    std::move(r.begin() + static_cast<std::ptrdiff_t>(pos + removed), r.end(), r.begin() + static_cast<std::ptrdiff_t>(pos + n));
+    r.resize(size - (removed - n));
+  }
+  for (std::size_t k = 0; k < n; ++k) r[pos + k] = make_node(fine[k]);
   // Binary search to the place, then the nodes removed, written and moved.
-  return removed + fine.size() + moved;
+  return removed + n + moved;
 }
 
 std::size_t NodeArray::nodes() const {

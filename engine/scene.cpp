@@ -370,6 +370,16 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   for (const Refinement& r : state.refinements)
     if (r.region.contains(x, y, width())) mine.push_back(&r);
   const bool refined = !mine.empty();
+  // Likewise the edits whose region covers it, in order: a sample then
+  // tests only their classes and depth keys (edited_opacity's result).
+  struct MyEdit {
+    const OpacityEdit* e;
+    bool all_classes;
+  };
+  thread_local std::vector<MyEdit> my_edits;
+  my_edits.clear();
+  for (const OpacityEdit& e : state.edits)
+    if (e.region.contains(x, y, width())) my_edits.push_back({&e, e.classes.none()});
   using Span = octree::Octree::RayCursor::Span;
   std::array<octree::Octree::RayCursor, max_levels> cursors;
   std::array<Span, max_levels> spans;
@@ -461,7 +471,11 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     bool visible = false;
     if (sample(lv, p, ray.dir, s, lv.opacity_ratio)) {
       s.id = j;
-      s.opacity = edited_opacity(state, x, y, s.class_id, j, s.opacity);
+      double o = static_cast<float>(sanitize_opacity(s.opacity));
+      for (const MyEdit& m : my_edits)
+        if (j >= m.e->key_lo && j < m.e->key_hi && (m.all_classes || m.e->classes.test(s.class_id)))
+          o = static_cast<float>(std::min(1.0, m.e->factor * o));
+      s.opacity = o;
       visible = s.opacity > 0.0;
     }
     if (visible) {

@@ -206,13 +206,22 @@ class VpRenderer final : public Renderer {
     const auto recs = plane_->samples(x, y);
     std::size_t f = 0;
     auto it = recs.begin();  // segments come front to back: the records are met in order
+    // Only the segments that hold a fine sample or a coarse record are
+    // visited: the walk jumps to the segment of the nearer of the two (most
+    // of a span is empty space, and a segment look-up per segment was a
+    // sixth of a scale-4 Table I refinement's time).
     for (const KeySpan& k : runs)
       for (std::uint32_t s = k.lo; s < k.hi;) {
-        const Scene::Segment seg = scene_.segment(before, x, y, s);
-        const std::uint32_t end = s + static_cast<std::uint32_t>(scene_.factor(seg.level));
+        while (it != recs.end() && it->id < s) ++it;
+        std::uint32_t next = k.hi;
+        if (f < fine.size()) next = std::min(next, fine[f].id);
+        if (it != recs.end()) next = std::min(next, it->id);
+        if (next >= k.hi) break;
+        const Scene::Segment seg = scene_.segment(before, x, y, next);
+        s = std::max(s, seg.key);
+        const std::uint32_t end = seg.key + static_cast<std::uint32_t>(scene_.factor(seg.level));
         const std::size_t f0 = f;
         while (f < fine.size() && fine[f].id < end) ++f;
-        while (it != recs.end() && it->id < s) ++it;
         if (it != recs.end() && it->id == s)
           reps.push_back({s, std::span<const Sample>(fine.data() + f0, f - f0)});
         else
