@@ -37,8 +37,14 @@ class VpRenderer final : public Renderer {
         // transmittance is a quarter of the full net's, so that an edit
         // that raises it up to 4 x finds its samples in the plane (Table I:
         // the reduction continues no ray instead of 398, for 3 % more
-        // samples in the first render; results/README.md).
-        if (rays == VpRays::full) stop_ = std::max(stop_, full * full_reserve);
+        // samples in the first render; results/README.md). The reserve
+        // holds whatever the scene's threshold below the full net: with
+        // one between the two (VTK's 255/32767 at K = 8) the walk goes
+        // past it, and what it finds there owns no cell (the net is full)
+        // until an edit reopens the net, when exact's re-render walks
+        // there too (the peer run's reduction continued a ray per pixel
+        // it reopened without it).
+        if (rays == VpRays::full) stop_ = full * full_reserve;
       }
     }
   }
