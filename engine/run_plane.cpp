@@ -841,10 +841,12 @@ class RunPlane final : public VirtualPlane::Impl {
   // The carry pass from record a: `change(j, record)` may set the opacity
   // of records a..last (returning whether it did); counts, runs and prefix
   // sums behind follow. Stops where nothing behind can change.
+  // `t_front`: the product of (1 - O) over the records in front of a, if
+  // the caller has it (else negative: read from the checkpoints).
   template <class Change>
-  void edit(Block*& bp, std::size_t a, std::size_t last, EditStats& st, Change&& change) {
+  void edit(Block*& bp, std::size_t a, std::size_t last, EditStats& st, Change&& change, double t_front = -1.0) {
     if (carry()) {
-      carry_pass<false>(bp, a, last, st, change);
+      carry_pass<false>(bp, a, last, st, change, t_front);
       return;
     }
     save_runs(*bp, a);
@@ -867,13 +869,13 @@ class RunPlane final : public VirtualPlane::Impl {
   // `Spliced`: records from a on were spliced in or moved (no unchanged
   // prefix to stop at; fresh records have no old run).
   template <bool Spliced, class Change>
-  void carry_pass(Block*& bp, std::size_t a, std::size_t last, EditStats& st, Change&& change) {
+  void carry_pass(Block*& bp, std::size_t a, std::size_t last, EditStats& st, Change&& change, double t_front = -1.0) {
     constexpr bool spliced = Spliced;
     Block& b = *bp;
     SampleRecord* r = b.recs();
     const int p0 = b.cum_before(a);
     const int old_filled = b.filled;
-    double t = b.t_before(a);
+    double t = t_front >= 0.0 ? t_front : b.t_before(a);
     int prev = p0;
     std::size_t same = 0, edited = 0;
     int tail_same = 0;  // positions behind an unchanged exit
@@ -1007,15 +1009,25 @@ class RunPlane final : public VirtualPlane::Impl {
     const auto run = [&](auto scaled) {
       // The records in front of the first one the edit changes: a class
       // test each (a byte and a bit), the new opacity only for those taken.
-      for (; a < end; ++a)
+      // From the first record on, the scan also multiplies their products
+      // (in order, as the checkpoints were): the pass then needs no
+      // checkpoint, whose line lies apart from the records.
+      const bool from_front = a == 0;
+      double t = 1.0;
+      for (; a < end; ++a) {
         if (words.takes(r[a].class_id) && scaled(r[a]) != r[a].opacity) break;
+        t = absorb(t, r[a].opacity);
+      }
       if (a == end) return;
-      edit(bp, a, end - 1, st, [scaled](std::size_t, SampleRecord& q) {
-        const float o = scaled(q);
-        const bool changed = o != q.opacity;
-        q.opacity = o;
-        return changed;
-      });
+      edit(
+          bp, a, end - 1, st,
+          [scaled](std::size_t, SampleRecord& q) {
+            const float o = scaled(q);
+            const bool changed = o != q.opacity;
+            q.opacity = o;
+            return changed;
+          },
+          from_front ? t : -1.0);
     };
     if (factor == 0.0)
       run([w = words](const SampleRecord& q) { return w.takes(q.class_id) ? 0.0f : q.opacity; });
