@@ -38,7 +38,9 @@ namespace vplane::engine {
 // How vp and sb refine after the first image (exact always renders whole
 // levels): `pixels`, the default, takes whole pixels one level finer by the
 // error estimate; `segments` takes each ray's front to level 0 segment by
-// segment where the error bound (front_bound) says the image needs it.
+// segment where the error bound (front_bound) says the image needs it,
+// the first round (nearly every pixel) tile by tile in the order of the
+// error estimate (pixel_estimate), largest first.
 enum class Schedule : std::uint8_t { pixels, segments };
 
 struct ProgressiveOptions {
