@@ -232,6 +232,25 @@ TEST(Renderers, SeededSequencesWithEarlyTermination) {
   check_sequence(wd, plane(8), 23, d.termination, false);
   check_sequence(wd, plane(4), 24, d.termination, false);
   check_sequence(wd, plane(16, engine::Layout::faithful), 25, d.termination, false);
+  // VTK's threshold (255/32767) lies between the full net at K = 8
+  // (1/128) and its reserve (1/512): vp's rays walk past the scene's
+  // threshold to the reserve, and the images stay those of the other ray
+  // modes and within the bound of exact's, which stops at the threshold.
+  engine::SceneOptions t;
+  t.termination = 255.0 / 32767.0;
+  const World wt = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), t);
+  check_sequence(wt, plane(8), 26, t.termination, false);
+  {
+    auto e = engine::make_renderer(engine::Method::exact, *wt.scene, wt.base);
+    auto p = engine::make_renderer(engine::Method::vp, *wt.scene, wt.base, plane(8));
+    engine::Counters ce, cp;
+    e->render(ce);
+    p->render(cp);
+    ASSERT_GT(ce.terminated, 0u);
+    // Each ray exact stops takes at least one more sample in vp (its
+    // transmittance must fall 4 x further), unless it leaves the volume.
+    EXPECT_GT(cp.samples, ce.samples);
+  }
 }
 
 TEST(Renderers, SeededSequencesOrthoAndPerspective) {
