@@ -395,10 +395,10 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
         1, (covered.size() + static_cast<std::size_t>(options.batches) - 1) / static_cast<std::size_t>(options.batches));
     std::vector<std::uint32_t> selected, batch;
     std::vector<Renderer::FrontRefinement> list;
-    // Takes `pixels` through their segments with e >= tau; true on a stop.
-    // A round's pixels are within a factor 2 of each other's bound: they go
-    // in memory order (sorting 400,000 of them by bound cost 30 ms a round
-    // at scale 4, as much as refining a batch).
+    // Takes `pixels` through their segments with e >= tau, in the order
+    // given; true on a stop. A round's pixels are within a factor 4 of each
+    // other's bound, so they are not sorted by it (sorting 400,000 of them
+    // cost 30 ms a round at scale 4, as much as refining a batch).
     auto take = [&](std::vector<std::uint32_t>& pixels, double tau) {
       for (std::size_t at = 0; at < pixels.size(); at += batch_size) {
         t0 = Clock::now();
@@ -448,10 +448,10 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
       // The first round takes nearly every pixel (their bounds are alike,
       // about 1, and say little about which are wrong). It goes tile by
       // tile (16 x 16 pixels), the tiles in the order of their pixels'
-      // summed error estimates (pixel_estimate), largest first, and a
-      // tile's pixels in memory order, which keeps neighbouring rays'
-      // bricks in cache. The image's error then falls early: at scale 1
-      // half the first image's rmse after about 690,000 samples instead of
+      // mean error estimate (pixel_estimate), largest first, and a tile's
+      // pixels in memory order, which keeps neighbouring rays' bricks in
+      // cache. The image's error then falls early: at scale 1
+      // half the first image's rmse after about 640,000 samples instead of
       // 850,000 (pixels in memory order). Later rounds are small and go in
       // memory order.
       if (first_round) {
@@ -473,9 +473,20 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
         const auto tile_of = [&](std::uint32_t p) {
           return static_cast<std::size_t>(p / static_cast<std::uint32_t>(w) / tile) * tw + p % static_cast<std::uint32_t>(w) / tile;
         };
+        // The mean over a tile's estimated pixels, so that a part tile at
+        // the right or bottom edge is not ranked low for its size.
         std::vector<double> tile_sum(static_cast<std::size_t>(tw) * ((h + tile - 1) / tile), 0.0);
-        for (std::size_t i = 0; i < selected.size(); ++i) tile_sum[tile_of(selected[i])] += est[i];
-        // Stable: ties (and a tile's pixels) keep memory order.
+        std::vector<std::uint32_t> tile_n(tile_sum.size(), 0);
+        for (std::size_t i = 0; i < selected.size(); ++i) {
+          const std::uint32_t p = selected[i];
+          if (p % static_cast<std::uint32_t>(w) % 4 == 0 && p / static_cast<std::uint32_t>(w) % 4 == 0) {
+            tile_sum[tile_of(p)] += est[i];
+            ++tile_n[tile_of(p)];
+          }
+        }
+        for (std::size_t t = 0; t < tile_sum.size(); ++t)
+          if (tile_n[t]) tile_sum[t] /= tile_n[t];
+        // Ties go in tile order; a tile's pixels keep memory order (stable).
         std::stable_sort(selected.begin(), selected.end(), [&](std::uint32_t l, std::uint32_t r) {
           const std::size_t a = tile_of(l), b = tile_of(r);
           if (a == b) return false;

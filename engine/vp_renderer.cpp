@@ -223,7 +223,7 @@ class VpRenderer final : public Renderer {
         if (f < fine.size()) next = std::min(next, fine[f].id);
         if (it != recs.end()) next = std::min(next, it->id);
         if (next >= k.hi) break;
-        const Scene::Segment seg = scene_.segment(before, x, y, next);
+        const Scene::Segment seg = scene_.segment(before, x, y, std::max(next, s));
         s = std::max(s, seg.key);
         const std::uint32_t end = seg.key + static_cast<std::uint32_t>(scene_.factor(seg.level));
         const std::size_t f0 = f;

@@ -241,14 +241,16 @@ TEST(Renderers, SeededSequencesWithEarlyTermination) {
   const World wt = make_world(v, engine::Camera::ortho_z(v->dims(), v->spacing()), t);
   check_sequence(wt, plane(8), 26, t.termination, false);
   {
-    auto e = engine::make_renderer(engine::Method::exact, *wt.scene, wt.base);
+    // The same plane with rays to the scene's threshold: the stop is the
+    // only difference, and the reserve's rays take more samples.
+    engine::RendererOptions at_threshold = plane(8);
+    at_threshold.vp_rays = engine::VpRays::threshold;
+    auto e = engine::make_renderer(engine::Method::vp, *wt.scene, wt.base, at_threshold);
     auto p = engine::make_renderer(engine::Method::vp, *wt.scene, wt.base, plane(8));
     engine::Counters ce, cp;
     e->render(ce);
     p->render(cp);
     ASSERT_GT(ce.terminated, 0u);
-    // Each ray exact stops takes at least one more sample in vp (its
-    // transmittance must fall 4 x further), unless it leaves the volume.
     EXPECT_GT(cp.samples, ce.samples);
   }
 }
