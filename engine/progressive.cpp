@@ -459,30 +459,26 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
         t0 = Clock::now();
         constexpr int tile = 16;
         const int tw = (w + tile - 1) / tile;
-        std::vector<double> est(selected.size());
-        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, selected.size(), 256), [&](const tbb::blocked_range<std::size_t>& r) {
+        const auto uw = static_cast<std::uint32_t>(w);
+        const auto tile_of = [&](std::uint32_t p) { return static_cast<std::size_t>(p / uw / tile) * tw + p % uw / tile; };
+        // One pixel in 4 x 4 speaks for its neighbours (the estimate only
+        // ranks tiles; all of them cost 0.2 s at scale 4).
+        std::vector<std::uint32_t> probes;
+        for (std::uint32_t p : selected)
+          if (p % uw % 4 == 0 && p / uw % 4 == 0) probes.push_back(p);
+        std::vector<double> est(probes.size());
+        tbb::parallel_for(tbb::blocked_range<std::size_t>(0, probes.size(), 64), [&](const tbb::blocked_range<std::size_t>& r) {
           std::vector<Renderer::Contribution> cs;
-          for (std::size_t i = r.begin(); i < r.end(); ++i) {
-            const std::uint32_t p = selected[i];
-            const int x = static_cast<int>(p % static_cast<std::uint32_t>(w)), y = static_cast<int>(p / static_cast<std::uint32_t>(w));
-            // One pixel in 4 x 4 speaks for its neighbours (a tile's sum
-            // only ranks it; all of them cost 0.2 s at scale 4).
-            est[i] = x % 4 == 0 && y % 4 == 0 ? pixel_estimate(renderer, x, y, cs) : 0.0;
-          }
+          for (std::size_t i = r.begin(); i < r.end(); ++i)
+            est[i] = pixel_estimate(renderer, static_cast<int>(probes[i] % uw), static_cast<int>(probes[i] / uw), cs);
         });
-        const auto tile_of = [&](std::uint32_t p) {
-          return static_cast<std::size_t>(p / static_cast<std::uint32_t>(w) / tile) * tw + p % static_cast<std::uint32_t>(w) / tile;
-        };
-        // The mean over a tile's estimated pixels, so that a part tile at
-        // the right or bottom edge is not ranked low for its size.
+        // The mean over a tile's probes, so that a part tile at the right or
+        // bottom edge is not ranked low for its size.
         std::vector<double> tile_sum(static_cast<std::size_t>(tw) * ((h + tile - 1) / tile), 0.0);
         std::vector<std::uint32_t> tile_n(tile_sum.size(), 0);
-        for (std::size_t i = 0; i < selected.size(); ++i) {
-          const std::uint32_t p = selected[i];
-          if (p % static_cast<std::uint32_t>(w) % 4 == 0 && p / static_cast<std::uint32_t>(w) % 4 == 0) {
-            tile_sum[tile_of(p)] += est[i];
-            ++tile_n[tile_of(p)];
-          }
+        for (std::size_t i = 0; i < probes.size(); ++i) {
+          tile_sum[tile_of(probes[i])] += est[i];
+          ++tile_n[tile_of(probes[i])];
         }
         for (std::size_t t = 0; t < tile_sum.size(); ++t)
           if (tile_n[t]) tile_sum[t] /= tile_n[t];

@@ -1016,7 +1016,7 @@ class RunPlane final : public VirtualPlane::Impl {
       double t = 1.0;
       for (; a < end; ++a) {
         if (words.takes(r[a].class_id) && scaled(r[a]) != r[a].opacity) break;
-        t = absorb(t, r[a].opacity);
+        if (from_front) t = absorb(t, r[a].opacity);
       }
       if (a == end) return;
       edit(

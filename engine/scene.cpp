@@ -168,7 +168,7 @@ double Scene::edited_opacity(const SceneState& state, int x, int y, std::uint8_t
   // them, so every renderer composites the very same numbers.
   o = static_cast<float>(sanitize_opacity(o));
   for (const OpacityEdit& e : state.edits)
-    if (e.selects(x, y, width(), class_id, key)) o = static_cast<float>(std::min(1.0, e.factor * o));
+    if (e.selects(x, y, width(), class_id, key)) o = e.apply(o);
   return o;
 }
 
@@ -372,14 +372,10 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   const bool refined = !mine.empty();
   // Likewise the edits whose region covers it, in order: a sample then
   // tests only their classes and depth keys (edited_opacity's result).
-  struct MyEdit {
-    const OpacityEdit* e;
-    bool all_classes;
-  };
-  thread_local std::vector<MyEdit> my_edits;
+  thread_local std::vector<const OpacityEdit*> my_edits;
   my_edits.clear();
   for (const OpacityEdit& e : state.edits)
-    if (e.region.contains(x, y, width())) my_edits.push_back({&e, e.classes.none()});
+    if (e.region.contains(x, y, width())) my_edits.push_back(&e);
   using Span = octree::Octree::RayCursor::Span;
   std::array<octree::Octree::RayCursor, max_levels> cursors;
   std::array<Span, max_levels> spans;
@@ -472,9 +468,8 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     if (sample(lv, p, ray.dir, s, lv.opacity_ratio)) {
       s.id = j;
       double o = static_cast<float>(sanitize_opacity(s.opacity));
-      for (const MyEdit& m : my_edits)
-        if (j >= m.e->key_lo && j < m.e->key_hi && (m.all_classes || m.e->classes.test(s.class_id)))
-          o = static_cast<float>(std::min(1.0, m.e->factor * o));
+      for (const OpacityEdit* e : my_edits)
+        if (e->selects_sample(s.class_id, j)) o = e->apply(o);
       s.opacity = o;
       visible = s.opacity > 0.0;
     }

@@ -16,6 +16,7 @@
 // increasing along a ray whatever has been refined.
 #pragma once
 
+#include <algorithm>
 #include <bitset>
 #include <cstdint>
 #include <memory>
@@ -96,9 +97,15 @@ struct OpacityEdit {
   std::bitset<256> classes;
   std::uint32_t key_lo = 0, key_hi = UINT32_MAX;
   double factor = 1.0;
-  bool selects(int x, int y, int width, std::uint8_t class_id, std::uint32_t key) const {
-    return key >= key_lo && key < key_hi && (classes.none() || classes.test(class_id)) && region.contains(x, y, width);
+  // A sample of a pixel the region covers.
+  bool selects_sample(std::uint8_t class_id, std::uint32_t key) const {
+    return key >= key_lo && key < key_hi && (classes.none() || classes.test(class_id));
   }
+  bool selects(int x, int y, int width, std::uint8_t class_id, std::uint32_t key) const {
+    return selects_sample(class_id, key) && region.contains(x, y, width);
+  }
+  // The opacity o of a selected sample after the edit, rounded to float.
+  double apply(double o) const { return static_cast<float>(std::min(1.0, factor * o)); }
 };
 
 // Segments whose key lies in [key_lo, key_hi), in the region, sampled at a
