@@ -43,6 +43,13 @@ class ExactRenderer final : public Renderer {
     if (image_.empty()) return;
     for_pixel_list(changed, scene_.width(), counters, [&](int x, int y, Counters& c) { render_pixel(x, y, c); });
   }
+  void refine_segments(std::span<const SegmentRefinement> list, Counters& counters) override {
+    std::vector<KeySpan> spans;
+    std::vector<std::size_t> starts;
+    const std::vector<std::uint32_t> changed = advance_segments(list, spans, starts);
+    if (image_.empty()) return;
+    for_pixel_list(changed, scene_.width(), counters, [&](int x, int y, Counters& c) { render_pixel(x, y, c); });
+  }
   std::vector<glm::vec4> image() const override { return image_; }
   Bytes bytes() const override { return {{{"image", image_.capacity() * sizeof(glm::vec4)}}, {}}; }
   std::unique_ptr<Renderer> clone() const override { return std::make_unique<ExactRenderer>(*this); }

@@ -134,6 +134,62 @@ std::vector<std::uint32_t> Renderer::advance_fronts(std::span<const FrontRefinem
   return changed;
 }
 
+void Renderer::refine_segments(std::span<const SegmentRefinement>, Counters&) {
+  throw std::logic_error(std::string("refine: ") + std::string(method_name(method())) + " does not refine segments");
+}
+
+std::vector<std::uint32_t> Renderer::advance_segments(std::span<const SegmentRefinement> list, std::vector<KeySpan>& spans,
+                                                      std::vector<std::size_t>& starts) {
+  const int w = scene_.width();
+  const std::size_t n = static_cast<std::size_t>(w) * scene_.height();
+  const auto f_max = static_cast<std::uint32_t>(scene_.factor(scene_.levels() - 1));
+  const int words = scene_.segment_words();
+  for (const SegmentRefinement& q : list) {
+    if (q.pixel >= n) throw std::invalid_argument("refine: pixel index " + std::to_string(q.pixel) + " outside the image");
+    if (q.lo % f_max != 0 || q.hi % f_max != 0 || q.lo >= q.hi)
+      throw std::invalid_argument("refine: a segment span must be [lo, hi) with lo < hi, both multiples of " +
+                                  std::to_string(f_max) + ", not [" + std::to_string(q.lo) + ", " + std::to_string(q.hi) + ")");
+  }
+  if (state_.fine_bits.empty() && !list.empty()) {
+    state_.fine_words = words;
+    state_.fine_base.resize(n);
+    for (int y = 0; y < scene_.height(); ++y)
+      for (int x = 0; x < w; ++x) state_.fine_base[static_cast<std::size_t>(y) * w + x] = scene_.first_key(x, y);
+    state_.fine_bits.assign(n * static_cast<std::size_t>(words), 0);
+  }
+  std::vector<SegmentRefinement> sorted(list.begin(), list.end());
+  std::sort(sorted.begin(), sorted.end(), [](const SegmentRefinement& a, const SegmentRefinement& b) {
+    return a.pixel < b.pixel || (a.pixel == b.pixel && a.lo < b.lo);
+  });
+  std::vector<std::uint32_t> changed;
+  spans.clear();
+  starts.clear();
+  for (const SegmentRefinement& q : sorted) {
+    const std::uint32_t base = state_.fine_base[q.pixel];
+    const std::uint32_t front = state_.fine_until.empty() ? 0 : state_.fine_until[q.pixel];
+    std::uint64_t* bits = state_.fine_bits.data() + q.pixel * static_cast<std::size_t>(words);
+    const std::uint64_t limit = std::uint64_t(base) + std::uint64_t(64) * words * f_max;
+    if (q.hi > limit)
+      throw std::invalid_argument("refine: key " + std::to_string(q.hi) + " lies past pixel " + std::to_string(q.pixel) +
+                                  "'s ray");
+    for (std::uint32_t k = std::max({q.lo, base, front}); k < q.hi; k += f_max) {
+      const std::uint32_t b = (k - base) / f_max;
+      if (bits[b >> 6] >> (b & 63) & 1) continue;
+      bits[b >> 6] |= std::uint64_t(1) << (b & 63);
+      if (changed.empty() || changed.back() != q.pixel) {
+        changed.push_back(q.pixel);
+        starts.push_back(spans.size());
+      }
+      if (spans.size() > starts.back() && spans.back().hi == k)
+        spans.back().hi = k + f_max;
+      else
+        spans.push_back({k, k + f_max});
+    }
+  }
+  starts.push_back(spans.size());
+  return changed;
+}
+
 Refinement Renderer::whole(int level) const {
   Refinement r;
   r.region = {0, 0, scene_.width(), scene_.height(), nullptr};
@@ -166,8 +222,15 @@ void refined_segments(const Scene& scene, const SceneState& before, const Refine
   const int fr = scene.factor(r.level);
   // A pixel no earlier refinement covers has one level along its ray: one
   // span, from the first segment at or past key_lo to the one holding hi - 1.
-  if (std::none_of(before.refinements.begin(), before.refinements.end(),
-                   [&](const Refinement& e) { return e.region.contains(x, y, scene.width()); })) {
+  const bool own_bits =
+      !before.fine_bits.empty() &&
+      std::any_of(before.fine_bits.begin() + static_cast<std::ptrdiff_t>((static_cast<std::size_t>(y) * scene.width() + x) *
+                                                                         static_cast<std::size_t>(before.fine_words)),
+                  before.fine_bits.begin() + static_cast<std::ptrdiff_t>((static_cast<std::size_t>(y) * scene.width() + x + 1) *
+                                                                         static_cast<std::size_t>(before.fine_words)),
+                  [](std::uint64_t v) { return v != 0; });
+  if (!own_bits && std::none_of(before.refinements.begin(), before.refinements.end(),
+                                [&](const Refinement& e) { return e.region.contains(x, y, scene.width()); })) {
     const auto f = static_cast<std::uint32_t>(scene.factor(scene.pixel_level(before, x, y)));
     if (f <= static_cast<std::uint32_t>(fr) || r.key_lo >= hi) return;
     // Keys below the fine front are at level 0 already (a multiple of f).
@@ -186,6 +249,25 @@ void refined_segments(const Scene& scene, const SceneState& before, const Refine
         out.push_back({j, j + static_cast<std::uint32_t>(f)});
     }
     j += static_cast<std::uint32_t>(f);
+  }
+}
+
+void refined_spans(const Scene& scene, const SceneState& before, std::span<const KeySpan> spans, int x, int y,
+                   std::uint32_t end, std::vector<KeySpan>& out) {
+  thread_local std::vector<KeySpan> one;
+  out.clear();
+  Refinement r;
+  r.region = {0, 0, scene.width(), scene.height(), nullptr};
+  r.level = 0;
+  for (const KeySpan& k : spans) {
+    r.key_lo = k.lo;
+    r.key_hi = k.hi;
+    refined_segments(scene, before, r, x, y, end, one);
+    for (const KeySpan& o : one)
+      if (!out.empty() && out.back().hi == o.lo)
+        out.back().hi = o.hi;
+      else
+        out.push_back(o);
   }
 }
 

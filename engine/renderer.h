@@ -54,6 +54,11 @@ struct Bytes {
   std::string describe() const;  // "cells 123, samples 456 (nodes by sizeof 789)"
 };
 
+// Depth keys [lo, hi) of one ray.
+struct KeySpan {
+  std::uint32_t lo, hi;
+};
+
 class Renderer {
  public:
   virtual ~Renderer() = default;
@@ -83,6 +88,18 @@ class Renderer {
     std::uint32_t until;
   };
   virtual void refine_fronts(std::span<const FrontRefinement> list, Counters& counters);
+  // Adaptive progressive refinement out of order: each listed pixel
+  // samples level 0 in its segments of keys [lo, hi) from now on, wherever
+  // they lie behind its front (SceneState::fine_bits; lo and hi multiples
+  // of the coarsest level's factor, lo < hi). Segments already at level 0
+  // stay so. The structures replace the coarse samples there as for
+  // refine_fronts. Throws std::invalid_argument for a bad pixel or key,
+  // std::logic_error where the renderer does not offer it (splatting).
+  struct SegmentRefinement {
+    std::uint32_t pixel;  // y * width + x
+    std::uint32_t lo, hi;
+  };
+  virtual void refine_segments(std::span<const SegmentRefinement> list, Counters& counters);
   // What each sample of pixel (x, y) contributes to it, front to back, as
   // the structure knows it: vp the fraction of the K x K cells the sample
   // owns, sb its opacity times the transmittance in front of it. False
@@ -159,6 +176,16 @@ class Renderer {
   std::vector<std::uint32_t> advance_fronts(std::span<const FrontRefinement> list);
   template <class F>
   void refine_listed_fronts(std::span<const FrontRefinement> list, Counters& counters, F&& f);
+  // Checks `list` and sets the segments' bits in the state. Returns the
+  // pixels with a segment that became fine, each once, in index order;
+  // `spans` gets their new fine key spans (front to back, adjacent ones
+  // merged), pixel i's from starts[i] to starts[i + 1].
+  std::vector<std::uint32_t> advance_segments(std::span<const SegmentRefinement> list, std::vector<KeySpan>& spans,
+                                              std::vector<std::size_t>& starts);
+  // Calls f(x, y, state before, new fine spans, counters) for each pixel
+  // whose segments changed.
+  template <class F>
+  void refine_listed_segments(std::span<const SegmentRefinement> list, Counters& counters, F&& f);
 
   const Scene& scene_;
   SceneState state_;
@@ -233,11 +260,12 @@ void for_pixel_list(std::span<const std::uint32_t> pixels, int width, Counters& 
 // The segments of pixel (x, y), under `before`, that refinement r replaces:
 // keys in [r.key_lo, r.key_hi) below `end` (where the ray stopped), sampled
 // coarser than r.level. Each as [lo, hi) in depth keys, front to back.
-struct KeySpan {
-  std::uint32_t lo, hi;
-};
 void refined_segments(const Scene& scene, const SceneState& before, const Refinement& r, int x, int y,
                       std::uint32_t end, std::vector<KeySpan>& out);
+// The same for several spans of keys to level 0 (refine_segments), each
+// span's segments appended in order.
+void refined_spans(const Scene& scene, const SceneState& before, std::span<const KeySpan> spans, int x, int y,
+                   std::uint32_t end, std::vector<KeySpan>& out);
 
 // The bytes of a virtual plane and its ray ends, as vp and splat-vp report them.
 Bytes plane_bytes(const VirtualPlane* plane, const std::vector<RayEnd>& ends);

@@ -98,6 +98,20 @@ void Renderer::refine_listed_fronts(std::span<const FrontRefinement> list, Count
   });
 }
 
+template <class F>
+void Renderer::refine_listed_segments(std::span<const SegmentRefinement> list, Counters& counters, F&& f) {
+  const SceneState before = state_;
+  std::vector<KeySpan> spans;
+  std::vector<std::size_t> starts;
+  const std::vector<std::uint32_t> changed = advance_segments(list, spans, starts);
+  const int w = scene_.width();
+  for_pixel_list(changed, w, counters, [&](int x, int y, Counters& c) {
+    const auto p = static_cast<std::uint32_t>(y * w + x);
+    const auto i = static_cast<std::size_t>(std::lower_bound(changed.begin(), changed.end(), p) - changed.begin());
+    f(x, y, before, std::span<const KeySpan>(spans.data() + starts[i], starts[i + 1] - starts[i]), c);
+  });
+}
+
 template <class Walk>
 void continue_reopened(VirtualPlane& plane, RayEnd& end, int x, int y, double stop_t, Counters& c, Walk&& walk) {
   if (!end.terminated) return;

@@ -149,6 +149,11 @@ class SbRenderer final : public Renderer {
     refine_listed_fronts(list, counters, [&](auto&&... a) { refine_pixel(a...); });
   }
 
+  void refine_segments(std::span<const SegmentRefinement> list, Counters& counters) override {
+    if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
+    refine_listed_segments(list, counters, [&](auto&&... a) { refine_spans(a...); });
+  }
+
   bool contributions(int x, int y, std::vector<Contribution>& out) const override {
     out.clear();
     if (ends_.empty()) return true;
@@ -211,9 +216,19 @@ class SbRenderer final : public Renderer {
   // Refinement r of one pixel, from the state `before` it to state_.
   void refine_pixel(int x, int y, const SceneState& before, const Refinement& r, Counters& c) {
     thread_local std::vector<KeySpan> runs;
+    refined_segments(scene_, before, r, x, y, ends_[index(x, y)].next, runs);
+    refine_runs(x, y, runs, c);
+  }
+  void refine_spans(int x, int y, const SceneState& before, std::span<const KeySpan> spans, Counters& c) {
+    thread_local std::vector<KeySpan> runs;
+    refined_spans(scene_, before, spans, x, y, ends_[index(x, y)].next, runs);
+    refine_runs(x, y, runs, c);
+  }
+  // Inserts the fine nodes of `runs` (segments coarse before) in place of
+  // the coarse ones, and recomposites the list.
+  void refine_runs(int x, int y, std::span<const KeySpan> runs, Counters& c) {
     thread_local std::vector<Sample> fine;
     const std::size_t i = index(x, y);
-    refined_segments(scene_, before, r, x, y, ends_[i].next, runs);
     if (runs.empty()) return;
     for (const KeySpan& k : runs) {
       fine.clear();

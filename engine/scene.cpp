@@ -74,6 +74,12 @@ Scene::Scene(Camera camera, std::vector<LevelSpec> specs, datasets::TransferFunc
   if (!(max_key < double(INT32_MAX)))
     throw std::invalid_argument("scene: the sample step is too small: depth keys would pass 2^31 - 1");
   key_limit_ = static_cast<std::uint32_t>(max_key);
+  {
+    // A ray's keys inside the box span at most its diagonal, plus a
+    // segment at each end for the alignment.
+    const double segs = (glm::length(box0) / step_world_ + 2.0 * specs.back().factor) / specs.back().factor + 2.0;
+    segment_words_ = static_cast<int>(std::min(std::ceil(segs / 64.0), double(1 << 20)));
+  }
 
   if (levels_.size() > max_levels) throw std::invalid_argument("scene: at most 17 levels of detail");
   for (std::size_t l = 0; l < levels_.size(); ++l) {
@@ -172,8 +178,15 @@ double Scene::edited_opacity(const SceneState& state, int x, int y, std::uint8_t
   return o;
 }
 
+std::uint32_t Scene::first_key(int x, int y) const {
+  const Ray ray = camera_.ray(x, y);
+  if (!ray.hits()) return 0;
+  const double first = std::max(0.0, std::floor(ray.t0 / step_world_));
+  return align_down(static_cast<std::uint32_t>(first), factor(levels() - 1));
+}
+
 Scene::Segment Scene::segment(const SceneState& state, int x, int y, std::uint32_t j) const {
-  if (j < fine_until(state, x, y)) return {j, 0};
+  if (fine_at(state, x, y, j)) return {j, 0};
   int l = pixel_level(state, x, y);
   std::uint32_t key = align(j, l);
   for (const Refinement& r : state.refinements)
@@ -397,8 +410,14 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   const int own_level = pixel_level(state, x, y);
   // Keys below fine_end sample level 0; it is a multiple of every factor.
   const std::uint32_t fine_end = fine_until(state, x, y);
+  // Segments behind it that the schedule refined (SceneState::fine_bits).
+  const std::size_t pix = static_cast<std::size_t>(y) * width() + x;
+  const std::uint64_t* bits =
+      state.fine_bits.empty() ? nullptr : state.fine_bits.data() + pix * static_cast<std::size_t>(state.fine_words);
+  const std::uint32_t bits_base = bits ? state.fine_base[pix] : 0;
   while (j < hi) {
-    const Segment seg{j, j < fine_end ? 0 : refined ? level_at(mine, own_level, j) : own_level};
+    const bool fine = j < fine_end || (bits && segment_bit(bits, state.fine_words, bits_base, j));
+    const Segment seg{j, fine ? 0 : refined ? level_at(mine, own_level, j) : own_level};
     const int f = static_cast<int>(factors_[static_cast<std::size_t>(seg.level)]);
     const double t = (double(j) + 0.5 * f) * step_world_;
     if (t >= ray.t1) {
@@ -441,6 +460,9 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
           }
           if (b != UINT32_MAX) level_end = std::min(level_end, align_down(b, f_max));
         }
+        // Refined segments change the level at block boundaries: no jump
+        // past this block behind the front.
+        if (bits && j >= fine_end) level_end = std::min(level_end, align_down(j, f_max) + static_cast<std::uint32_t>(f_max));
         if (level_end > next) {
           if (std::isfinite(t_exit)) {
             const double k = std::ceil((t_exit * (1.0 - 1e-12)) / (step_world_ * f) - 0.5);

@@ -135,6 +135,15 @@ struct SceneState {
   // adaptive progressive schedule has refined, a multiple of the coarsest
   // level's factor; empty = 0 everywhere.
   std::vector<std::uint32_t> fine_until;
+  // Per pixel, coarse segments behind the front that sample level 0 too
+  // (the segments the adaptive schedule refined out of order): bit b of
+  // pixel p's `fine_words` words in fine_bits stands for the segment of
+  // the coarsest level's factor F with keys [fine_base[p] + b F, ... + F),
+  // fine_base[p] the first such segment of p's ray (Scene::first_key).
+  // Empty = none (Scene::fine_at).
+  std::vector<std::uint32_t> fine_base;
+  std::vector<std::uint64_t> fine_bits;
+  int fine_words = 0;
   std::vector<OpacityEdit> edits;
   std::vector<Refinement> refinements;
 };
@@ -193,6 +202,28 @@ class Scene {
   // The keys below which pixel (x, y) samples level 0 (SceneState::fine_until).
   std::uint32_t fine_until(const SceneState& state, int x, int y) const {
     return state.fine_until.empty() ? 0 : state.fine_until[static_cast<std::size_t>(y) * width() + x];
+  }
+  // Whether key j of pixel (x, y) samples level 0 by the state's front or
+  // its refined segments (SceneState::fine_bits).
+  bool fine_at(const SceneState& state, int x, int y, std::uint32_t j) const {
+    if (j < fine_until(state, x, y)) return true;
+    if (state.fine_bits.empty()) return false;
+    const std::size_t p = static_cast<std::size_t>(y) * width() + x;
+    return segment_bit(state.fine_bits.data() + p * static_cast<std::size_t>(state.fine_words), state.fine_words,
+                       state.fine_base[p], j);
+  }
+  // The first key of the coarsest level's segment holding pixel (x, y)'s
+  // first sample; 0 for a ray that misses the volume.
+  std::uint32_t first_key(int x, int y) const;
+  // Words a pixel's refined-segment bits take (SceneState::fine_words):
+  // enough for every coarsest-level segment a ray can have in the box.
+  int segment_words() const { return segment_words_; }
+  // Bit (j - base) / F of `words` words (F the coarsest level's factor);
+  // false outside them.
+  bool segment_bit(const std::uint64_t* bits, int words, std::uint32_t base, std::uint32_t j) const {
+    if (j < base) return false;
+    const std::uint32_t b = (j - base) / factors_[static_cast<std::size_t>(levels() - 1)];
+    return b < 64u * static_cast<std::uint32_t>(words) && (bits[b >> 6] >> (b & 63) & 1);
   }
   // Classification and shading of level `level` at world point p, lit and
   // seen along `dir` (as a ray sample is): false when transparent. The
@@ -289,6 +320,7 @@ class Scene {
   double step_world_;  // S in world units
   double stop_;
   std::uint32_t key_limit_;  // keys of every ray stay below this
+  int segment_words_ = 1;
   // Each level's factor, and the key of the segment containing key j at
   // that level (a mask where the factor is a power of two: no division in
   // the walk of a refined pixel).

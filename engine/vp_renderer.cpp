@@ -119,6 +119,17 @@ class VpRenderer final : public Renderer {
     refine_listed_fronts(list, counters, [&](auto&&... a) { refine_pixel(a...); });
   }
 
+  void refine_segments(std::span<const SegmentRefinement> list, Counters& counters) override {
+    if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
+    refine_listed_segments(list, counters, [&](int x, int y, const SceneState& before, std::span<const KeySpan> spans,
+                                               Counters& c) {
+      thread_local std::vector<KeySpan> runs;
+      note_dropped(plane_->drop_behind_full(x, y), ends_[index(x, y)]);
+      refined_spans(scene_, before, spans, x, y, ends_[index(x, y)].next, runs);
+      refine_runs(x, y, before, runs, c);
+    });
+  }
+
   double transmittance_before(int x, int y, std::uint32_t key) const override {
     if (!plane_) return 1.0;
     double t = 1.0;
@@ -195,12 +206,17 @@ class VpRenderer final : public Renderer {
   // Refinement r of one pixel, from the state `before` it to state_.
   void refine_pixel(int x, int y, const SceneState& before, const Refinement& r, Counters& c) {
     thread_local std::vector<KeySpan> runs;
-    thread_local std::vector<Sample> fine, added;
-    thread_local std::vector<Replacement> reps;
     // No finer sample where none can own a cell: what lies behind a full
     // net goes first (and comes back, refined, if cells reopen).
     note_dropped(plane_->drop_behind_full(x, y), ends_[index(x, y)]);
     refined_segments(scene_, before, r, x, y, ends_[index(x, y)].next, runs);
+    refine_runs(x, y, before, runs, c);
+  }
+  // Replaces the coarse samples of `runs` (segments coarse under `before`)
+  // by the fine ones of the present state.
+  void refine_runs(int x, int y, const SceneState& before, std::span<const KeySpan> runs, Counters& c) {
+    thread_local std::vector<Sample> fine, added;
+    thread_local std::vector<Replacement> reps;
     if (runs.empty()) return;
     fine.clear();
     for (const KeySpan& k : runs) scene_.walk_range(state_, x, y, k.lo, k.hi, fine, c);

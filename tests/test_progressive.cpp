@@ -483,6 +483,143 @@ TEST(ProgressiveSegments, HomogeneousSegmentsAreNeverRefined) {
   EXPECT_LE(max_diff(r->image(), ref->image()), 1.0 / 64 + 1.0 / 255);
 }
 
+// Segments refined out of order (refine_segments), in seeded random
+// batches, parallel and perspective, with and without early termination:
+// after each batch every method's image is that of a direct render of the
+// same state (exact equal, sb within its 8-bit colours of exact, vp within
+// its rounding of the direct vp render and within the carry bound of
+// exact), and the structures stay valid.
+TEST(ProgressiveSegments, OutOfOrderSegmentsMatchTheDirectRenderOfTheirState) {
+  auto v = shells(55, {22, 18, 30});
+  std::mt19937 rng(7);
+  for (int persp = 0; persp < 2; ++persp)
+    for (double termination : {0.0, 0.01}) {
+      engine::SceneOptions o;
+      o.termination = termination;
+      const auto cam = persp ? engine::Camera::perspective(v->dims(), v->spacing(), glm::dvec3(24, 12, -20),
+                                                           glm::dvec3(10, 9, 15), glm::dvec3(0, 1, 0), 35.0, 20, 18)
+                             : engine::Camera::ortho_z(v->dims(), v->spacing());
+      auto sc = pyramid_scene(v, cam, o, 2);
+      const int w = sc->width(), h = sc->height();
+      const auto f_max = static_cast<std::uint32_t>(sc->factor(2));
+      // Seeded batches of spans, each inside its pixel's ray.
+      std::vector<std::vector<engine::Renderer::SegmentRefinement>> batches(3);
+      for (auto& b : batches)
+        for (int k = 0; k < w * h / 2; ++k) {
+          const auto p = static_cast<std::uint32_t>(rng() % static_cast<unsigned>(w * h));
+          const std::uint32_t first = sc->first_key(static_cast<int>(p % w), static_cast<int>(p / w));
+          const std::uint32_t lo = first + f_max * static_cast<std::uint32_t>(rng() % 12);
+          b.push_back({p, lo, lo + f_max * (1 + static_cast<std::uint32_t>(rng() % 3))});
+        }
+      for (auto m : {engine::Method::vp, engine::Method::sb, engine::Method::sb_array, engine::Method::exact}) {
+        SCOPED_TRACE(std::string(engine::method_name(m)) + (persp ? " perspective" : " ortho") + " termination " +
+                     std::to_string(termination));
+        auto r = engine::make_renderer(m, *sc, at(2), plane(8));
+        engine::Counters c;
+        r->render(c);
+        // The same refinements as one-pixel Refinement records: a state
+        // that does not go through fine_bits.
+        engine::SceneState records = at(2);
+        for (const auto& b : batches) {
+          const std::uint64_t before = c.samples;
+          r->refine_segments(b, c);
+          EXPECT_GT(c.samples, before);
+          EXPECT_EQ(r->validate(), "");
+          for (const auto& q : b) {
+            const int x = static_cast<int>(q.pixel % w), y = static_cast<int>(q.pixel / w);
+            records.refinements.push_back({engine::Region{x, y, x + 1, y + 1, nullptr}, q.lo, q.hi, 0});
+          }
+          auto ex = engine::make_renderer(engine::Method::exact, *sc, r->state());
+          auto by_records = engine::make_renderer(engine::Method::exact, *sc, records);
+          engine::Counters ec;
+          ex->render(ec);
+          by_records->render(ec);
+          EXPECT_EQ(ex->image(), by_records->image()) << max_diff(ex->image(), by_records->image());
+          const auto img = r->image(), exi = ex->image();
+          if (m == engine::Method::exact) {
+            EXPECT_LE(max_diff(img, exi), 2e-6);
+          } else if (m == engine::Method::vp) {
+            auto direct = engine::make_renderer(engine::Method::vp, *sc, r->state(), plane(8));
+            direct->render(ec);
+            // The refined plane may keep fine samples behind the point where
+            // a direct ray stops (the coarse ray went that far).
+            const double slack = termination > 0.0 ? termination + 1.0 / 64 : 0.0;
+            EXPECT_LE(max_diff(img, direct->image()), 1.0 / 255.0 + 1e-6 + slack);
+            if (termination == 0.0) {
+              EXPECT_EQ(img, direct->image());
+            }
+            for (int y = 0; y < h; ++y)
+              for (int x = 0; x < w; ++x) {
+                std::vector<engine::Sample> s;
+                engine::Counters wc;
+                sc->walk(r->state(), x, y, 0, 0.0, s, wc);
+                const double bound =
+                    engine::carry_bound(std::span<const engine::Sample>(s), 64) + 0.5 / 255.0 + 1e-5 + slack;
+                const std::size_t i = static_cast<std::size_t>(y) * w + x;
+                for (int ch = 0; ch < 3; ++ch) ASSERT_LE(std::abs(img[i][ch] - exi[i][ch]), bound) << x << "," << y;
+              }
+          } else {
+            EXPECT_LE(sb_excess(img, exi), 0.0);
+          }
+        }
+      }
+    }
+}
+
+// Every segment of every pixel out of order gives the image of the fronts
+// taken to the rays' ends (vp bit for bit without early termination: the
+// carry counts depend on the samples only).
+TEST(ProgressiveSegments, AllSegmentsOutOfOrderGiveTheFullFrontsImage) {
+  auto v = shells(56, {20, 18, 28});
+  engine::SceneOptions o;
+  o.termination = 0.0;
+  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
+  const int w = sc->width(), h = sc->height();
+  const auto f_max = static_cast<std::uint32_t>(sc->factor(2));
+  for (auto m : {engine::Method::vp, engine::Method::sb, engine::Method::exact}) {
+    SCOPED_TRACE(std::string(engine::method_name(m)));
+    auto a = engine::make_renderer(m, *sc, at(2), plane(8));
+    auto b = engine::make_renderer(m, *sc, at(2), plane(8));
+    engine::Counters c;
+    a->render(c);
+    b->render(c);
+    std::vector<engine::Renderer::FrontRefinement> fronts;
+    std::vector<engine::Renderer::SegmentRefinement> odd, even;
+    for (int p = 0; p < w * h; ++p) {
+      const std::uint32_t first = sc->first_key(p % w, p / w), end = first + 8 * f_max;
+      fronts.push_back({static_cast<std::uint32_t>(p), end});
+      // Back segments first, then the ones between them.
+      for (std::uint32_t k = first; k < end; k += f_max)
+        ((k - first) / f_max % 2 ? odd : even).push_back({static_cast<std::uint32_t>(p), k, k + f_max});
+    }
+    a->refine_fronts(fronts, c);
+    b->refine_segments(odd, c);
+    b->refine_segments(even, c);
+    EXPECT_EQ(b->validate(), "");
+    if (m == engine::Method::vp) {
+      EXPECT_EQ(a->image(), b->image()) << max_diff(a->image(), b->image());
+    } else {
+      EXPECT_LE(max_diff(a->image(), b->image()), 2e-6);
+    }
+  }
+}
+
+TEST(ProgressiveSegments, RefineSegmentsRejectsBadInput) {
+  auto v = shells(57);
+  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), {}, 2);
+  auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(4));
+  engine::Counters c;
+  r->render(c);
+  using S = engine::Renderer::SegmentRefinement;
+  const std::vector<S> off{{static_cast<std::uint32_t>(sc->width() * sc->height()), 0, 4}};
+  EXPECT_THROW(r->refine_segments(off, c), std::invalid_argument);
+  const std::vector<S> odd{{0, 0, 3}}, empty{{0, 4, 4}}, past{{0, 0, 1u << 30}};
+  EXPECT_THROW(r->refine_segments(odd, c), std::invalid_argument);
+  EXPECT_THROW(r->refine_segments(empty, c), std::invalid_argument);
+  EXPECT_THROW(r->refine_segments(past, c), std::invalid_argument);
+  EXPECT_EQ(r->validate(), "");
+}
+
 TEST(ProgressiveSegments, RefineFrontsRejectsBadInput) {
   auto v = shells(54);
   auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), {}, 2);
