@@ -1,12 +1,15 @@
 #include "engine/progressive.h"
 
 #include <algorithm>
+#include <array>
 #include <chrono>
 #include <cmath>
 #include <numeric>
+#include <optional>
 #include <stdexcept>
 
 #include <glm/common.hpp>
+#include <glm/geometric.hpp>
 
 #include <tbb/blocked_range.h>
 #include <tbb/parallel_for.h>
@@ -40,8 +43,9 @@ void shade(const ShadingOptions& sh, glm::dvec3& lo, glm::dvec3& hi) {
 
 using Leaf = FrontBounder::Leaf;
 
-// Every leaf of a level's octree, classified.
-std::vector<Leaf> classify_leaves(const Scene& scene, int level) {
+// Every leaf of a level's octree, classified; `f` fine samples make a
+// coarse segment (Leaf::f_lo, f_hi).
+std::vector<Leaf> classify_leaves(const Scene& scene, int level, int f) {
   std::vector<Leaf> out;
   const octree::Octree* t = scene.tree(level);
   if (!t) return out;
@@ -60,7 +64,7 @@ std::vector<Leaf> classify_leaves(const Scene& scene, int level) {
         l.unknown = t->non_finite(n);
         if (t->transparent(n)) {  // the octree's classification: opacity 0 over the range
           l.constant = true;
-          l.a_lo = l.a_hi = 0.0;
+          l.a_lo = l.a_hi = l.f_lo = l.f_hi = 0.0;
           l.c_lo = l.c_hi = glm::dvec3(0.0);
           continue;
         }
@@ -75,6 +79,8 @@ std::vector<Leaf> classify_leaves(const Scene& scene, int level) {
         l.c_lo = glm::dvec3(r.colour_lo);
         l.c_hi = glm::dvec3(r.colour_hi);
         shade(sh, l.c_lo, l.c_hi);
+        l.f_lo = -std::expm1(double(f) * std::log1p(-std::min(l.a_lo, 1.0 - 1e-16)));
+        l.f_hi = l.a_hi >= 1.0 ? 1.0 : -std::expm1(double(f) * std::log1p(-l.a_hi));
       }
   });
   return out;
@@ -84,7 +90,7 @@ std::vector<Leaf> classify_leaves(const Scene& scene, int level) {
 struct Reach {
   float lo = std::numeric_limits<float>::infinity(), hi = -std::numeric_limits<float>::infinity();
   bool unknown = false, constant = true, any = false;
-  double a_lo = 1.0, a_hi = 0.0;
+  double a_lo = 1.0, a_hi = 0.0, f_lo = 1.0, f_hi = 0.0;
   glm::dvec3 c_lo{1.0}, c_hi{0.0};
   void add(const Leaf& l) {
     constant = constant && l.constant && (!any || (a_lo == l.a_lo && a_hi == l.a_hi && c_lo == l.c_lo && c_hi == l.c_hi));
@@ -94,6 +100,10 @@ struct Reach {
     unknown = unknown || l.unknown;
     a_lo = std::min(a_lo, l.a_lo);
     a_hi = std::max(a_hi, l.a_hi);
+    // The composites are monotone in the opacity: the union's are the
+    // extremes of the leaves'.
+    f_lo = std::min(f_lo, l.f_lo);
+    f_hi = std::max(f_hi, l.f_hi);
     // A colour counts where the opacity can be positive.
     if (l.a_hi > 0.0) {
       c_lo = glm::min(c_lo, l.c_lo);
@@ -127,11 +137,90 @@ void reach(const octree::Octree& t, const std::vector<Leaf>& leaves, const Ray& 
 }  // namespace
 
 FrontBounder::FrontBounder(const Scene& scene, int level)
-    : scene_(scene), level_(level), fine_(classify_leaves(scene, 0)), coarse_(level == 0 ? std::vector<Leaf>{} : classify_leaves(scene, level)) {}
+    : scene_(scene),
+      level_(level),
+      fine_(classify_leaves(scene, 0, scene.factor(level))),
+      coarse_(level == 0 ? std::vector<Leaf>{} : classify_leaves(scene, level, 1)) {}
 
 FrontBound front_bound(const Renderer& renderer, int x, int y, bool skip_homogeneous) {
   const FrontBounder b(renderer.scene(), renderer.scene().pixel_level(renderer.state(), x, y));
   return b.bound(renderer, x, y, skip_homogeneous);
+}
+
+SegmentEstimator::SegmentEstimator(const Scene& scene, int cell, int stride) {
+  cell = std::clamp(cell, 1, 64);
+  stride = std::clamp(stride, 1, cell);
+  shift_ = 0;
+  while ((1 << (shift_ + 1)) <= cell) ++shift_;
+  const int c = 1 << shift_;  // a power of two: a shift per axis in at()
+  const datasets::Volume& v = *scene.level(0).volume;
+  const datasets::Dims d = v.dims();
+  const std::int64_t dim[3] = {d.x, d.y, d.z};
+  for (int a = 0; a < 3; ++a) {
+    cells_[a] = (dim[a] + c - 1) / c;
+    hi_[a] = double(dim[a] - 1);
+  }
+  const glm::dvec3 sp = v.spacing();
+  inv_spacing_ = 1.0 / sp;
+  stats_.assign(static_cast<std::size_t>(cells_[0] * cells_[1] * cells_[2]), glm::vec4(0.0f));
+  const datasets::TransferFunction& tf = scene.tf();
+  const ShadingOptions& sh = scene.options().shading;
+  const double ratio = scene.opacity_ratio(0);
+  const octree::Octree* tree = scene.tree(0);
+  const int leaf = tree ? tree->leaf() : 0;
+  const glm::vec3 dir(scene.camera().ray(scene.width() / 2, scene.height() / 2).dir);
+  const glm::vec3 inv(inv_spacing_);
+  // The headlight's factor and added term by n.l, in 256 steps.
+  std::array<float, 257> mul{}, add{};
+  for (int i = 0; i <= 256; ++i) {
+    const double ndl = i / 256.0;
+    mul[static_cast<std::size_t>(i)] = static_cast<float>(sh.ambient + sh.diffuse * ndl);
+    add[static_cast<std::size_t>(i)] = static_cast<float>(sh.specular * std::pow(ndl, double(sh.shininess)));
+  }
+  const float flat = sh.ambient + sh.diffuse;
+  const float* data = v.data().data();
+  const std::int64_t sx = 1, sy = d.x, sz = d.x * d.y;
+  tbb::parallel_for(std::int64_t(0), cells_[2], [&](std::int64_t cz) {
+    for (std::int64_t cy = 0; cy < cells_[1]; ++cy)
+      for (std::int64_t cx = 0; cx < cells_[0]; ++cx) {
+        const std::int64_t x0 = cx * c, y0 = cy * c, z0 = cz * c;
+        // A cell inside a leaf the octree finds transparent holds nothing.
+        if (tree && leaf % c == 0 && tree->transparent({0, x0 / leaf, y0 / leaf, z0 / leaf})) continue;
+        glm::vec4 sum(0.0f);
+        int n = 0;
+        for (std::int64_t z = z0; z < std::min(z0 + c, d.z); z += stride)
+          for (std::int64_t y = y0; y < std::min(y0 + c, d.y); y += stride)
+            for (std::int64_t x = x0; x < std::min(x0 + c, d.x); x += stride) {
+              ++n;
+              const std::int64_t i = z * sz + y * sy + x;
+              const float value = data[i];
+              if (!std::isfinite(value)) continue;
+              const datasets::TransferFunction::Sample s = tf.lookup(value);
+              if (!(s.opacity > 0.0f)) continue;
+              const float a = static_cast<float>(correct_opacity(s.opacity, ratio));
+              glm::vec3 col = s.colour;
+              if (sh.enabled) {
+                // Central differences of the voxels, one-sided at the faces.
+                const std::int64_t xm = x > 0 ? sx : 0, xp = x + 1 < d.x ? sx : 0;
+                const std::int64_t ym = y > 0 ? sy : 0, yp = y + 1 < d.y ? sy : 0;
+                const std::int64_t zm = z > 0 ? sz : 0, zp = z + 1 < d.z ? sz : 0;
+                const glm::vec3 g((data[i + xp] - data[i - xm]) * inv.x, (data[i + yp] - data[i - ym]) * inv.y,
+                                  (data[i + zp] - data[i - zm]) * inv.z);
+                const float len = glm::length(g);
+                if (len > 1e-6f && std::isfinite(len)) {
+                  const float ndl = std::min(1.0f, std::abs(glm::dot(g, dir)) / len);
+                  const auto k = static_cast<std::size_t>(ndl * 256.0f + 0.5f);
+                  col = col * mul[k] + glm::vec3(add[k]);
+                } else {
+                  col = col * flat;
+                }
+                col = glm::clamp(col, glm::vec3(0.0f), glm::vec3(1.0f));
+              }
+              sum += glm::vec4(a * col, a);
+            }
+        if (n) stats_[static_cast<std::size_t>((cz * cells_[1] + cy) * cells_[0] + cx)] = sum / float(n);
+      }
+  });
 }
 
 FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, bool skip_homogeneous) const {
@@ -169,6 +258,8 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, bool skip
   // nothing; the walk jumps over such runs of segments.
   octree::Octree::RayCursor cur_f(*fine, ray.origin, ray.dir), cur_c(*coarse, ray.origin, ray.dir);
   octree::Octree::RayCursor::Span sf{-1.0, -1.0}, sc{-1.0, -1.0};
+  // Segments refined out of order behind the front (SceneState::fine_bits).
+  const bool bits = !st.fine_bits.empty();
   for (;; k += f) {
     if (double(k) * step >= ray.t1) break;
     if (t < 1e-4) {
@@ -178,11 +269,14 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, bool skip
     const double tc = (double(k) + 0.5 * f) * step;  // the coarse sample
     {
       const double first_t = std::max(ray.t0, (double(k) + 0.5) * step);
-      if (first_t >= sf.b) sf = cur_f.next(first_t);
-      if (tc >= sc.b) sc = cur_c.next(tc);
+      const double last_t = (double(k + f) - 0.5) * step;
+      // Spans that end at the first leaf face past this segment: the walk
+      // may stop at any segment, and a span to the end of the matter cost
+      // a step per leaf all the way (a sixth of a schedule's instructions).
+      if (first_t >= sf.b) sf = cur_f.next(first_t, last_t);
+      if (tc >= sc.b) sc = cur_c.next(tc, tc);
       // Both next visible spans start past this segment's samples: jump to
       // the segment holding the nearer start.
-      const double last_t = (double(k + f) - 0.5) * step;
       if (sf.a > last_t && sc.a > tc) {
         const double a = std::min(sf.a, sc.a);
         if (!std::isfinite(a) || a >= ray.t1) break;
@@ -212,8 +306,18 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, bool skip
     double af_lo = rf.any ? rf.a_lo : 0.0, af_hi = rf.any ? rf.a_hi : 0.0;
     double ac_lo = rc.any ? rc.a_lo : 0.0, ac_hi = rc.any ? rc.a_hi : 0.0;
     if (edited) af_lo = ac_lo = 0.0, af_hi = ac_hi = 1.0;  // an edit may scale any of them
-    af_lo = -std::expm1(double(n_in) * std::log1p(-std::min(af_lo, 1.0 - 1e-16)));
-    af_hi = af_hi >= 1.0 ? 1.0 : -std::expm1(double(n_in) * std::log1p(-af_hi));
+    if (n_in == f && rf.any && !edited) {
+      af_lo = rf.f_lo;  // the leaves' composites of f samples
+      af_hi = rf.f_hi;
+    } else {
+      af_lo = -std::expm1(double(n_in) * std::log1p(-std::min(af_lo, 1.0 - 1e-16)));
+      af_hi = af_hi >= 1.0 ? 1.0 : -std::expm1(double(n_in) * std::log1p(-af_hi));
+    }
+    if (bits && scene.fine_at(st, x, y, k)) {
+      // Already at level 0: it adds no error.
+      t *= 1.0 - af_lo;
+      continue;
+    }
     const glm::dvec3 cf_lo = rf.any ? rf.c_lo : glm::dvec3(0.0), cf_hi = rf.any ? rf.c_hi : glm::dvec3(0.0);
     const glm::dvec3 cc_lo = rc.any ? rc.c_lo : glm::dvec3(0.0), cc_hi = rc.any ? rc.c_hi : glm::dvec3(0.0);
     double dcol = 0.0;
@@ -245,6 +349,76 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, bool skip
   fb.refinable = std::min({sum, t_front, 1.0});
   fb.bound = fb.refinable + slack;
   return fb;
+}
+
+// Segments behind an estimated transmittance this low get no estimate
+// (their error is at most this much); the bound's rounds take them.
+constexpr double estimate_floor = 1e-3;
+
+void FrontBounder::estimates(const Renderer& renderer, int x, int y, bool skip_homogeneous, const SegmentEstimator& est,
+                             std::vector<SegmentEstimate>& out) const {
+  const Scene& scene = scene_;
+  const SceneState& st = renderer.state();
+  const Ray ray = scene.camera().ray(x, y);
+  if (!ray.hits()) return;
+  const int level = scene.pixel_level(st, x, y);
+  const octree::Octree* fine = scene.tree(0);
+  const octree::Octree* coarse = scene.tree(level);
+  if (level == 0 || level != level_ || !fine || !coarse) return;
+  const auto f = static_cast<std::uint32_t>(scene.factor(level));
+  const double step = scene.step_world();
+  const bool edited = !st.edits.empty();
+  const datasets::Dims dc = coarse->nodes(0), df = fine->nodes(0);
+  const std::uint32_t front = scene.fine_until(st, x, y);
+  const bool bits = !st.fine_bits.empty();
+  // The estimated fine transmittance in front of each segment, from the
+  // structure's own at the front.
+  double t = renderer.transmittance_before(x, y, front);
+  thread_local std::vector<Renderer::Contribution> cs;
+  if (!renderer.contributions(x, y, cs)) cs.clear();
+  std::size_t ci = 0;
+  const double first = std::max(0.0, std::floor(ray.t0 / step));
+  for (std::uint32_t k = std::max(front, static_cast<std::uint32_t>(first) / f * f); double(k) * step < ray.t1 && t >= estimate_floor;
+       k += f) {
+    std::uint32_t i0 = k, i1 = k + f - 1;
+    while (i0 <= i1 && (double(i0) + 0.5) * step < ray.t0) ++i0;
+    while (i1 > i0 && (double(i1) + 0.5) * step >= ray.t1) --i1;
+    const std::uint32_t n_in =
+        i0 <= i1 && (double(i0) + 0.5) * step >= ray.t0 && (double(i1) + 0.5) * step < ray.t1 ? i1 - i0 + 1 : 0;
+    int visible = 0;
+    const glm::dvec4 expect = n_in > 0 ? glm::dvec4(est.composite(ray.origin, ray.dir, step, i0, i1, visible)) : glm::dvec4(0.0);
+    const double t_here = t;
+    t *= 1.0 - expect.a;
+    if (bits && scene.fine_at(st, x, y, k)) continue;  // already at level 0
+    // Against the stored coarse sample (none: transparent there).
+    while (ci < cs.size() && cs[ci].key < k) ++ci;
+    glm::dvec4 stored(0.0);
+    if (ci < cs.size() && cs[ci].key == k) {
+      const double a = cs[ci].opacity;
+      stored = glm::dvec4(a * cs[ci].rgb[0] / 255.0, a * cs[ci].rgb[1] / 255.0, a * cs[ci].rgb[2] / 255.0, a);
+    }
+    const glm::dvec4 diff = glm::abs(expect - stored);
+    const double e = t_here * std::max({diff.r, diff.g, diff.b, diff.a});
+    if (!(e > 1e-6)) continue;
+    // Never a segment the bound proves homogeneous (FrontBound).
+    const double tc = (double(k) + 0.5 * f) * step;
+    const bool coarse_in = tc >= ray.t0 && tc < ray.t1;
+    if (skip_homogeneous && !edited && n_in == f && coarse_in) {
+      // A homogeneous segment reads one value in every leaf: a first leaf
+      // of a range settles most of them.
+      const octree::NodeRef n0 = fine->leaf_at(ray.origin + ray.dir * ((double(i0) + 0.5) * step));
+      const Leaf& l0 = fine_[leaf_index(df, n0)];
+      if (l0.unknown || l0.lo != l0.hi || !l0.constant) {
+        out.push_back({k, static_cast<float>(e), static_cast<float>(std::max(1, visible))});
+        continue;
+      }
+      Reach rf, rc;
+      reach(*fine, fine_, ray, step, i0, i1, n0, fine->leaf_at(ray.origin + ray.dir * ((double(i1) + 0.5) * step)), rf);
+      rc.add(coarse_[leaf_index(dc, coarse->leaf_at(ray.origin + ray.dir * tc))]);
+      if (!rf.unknown && !rc.unknown && rf.lo == rf.hi && rc.lo == rc.hi && rf.lo == rc.lo && rf.constant) continue;
+    }
+    out.push_back({k, static_cast<float>(e), static_cast<float>(std::max(1, visible))});
+  }
 }
 
 std::uint32_t FrontBounder::until(const Renderer& renderer, int x, int y, const FrontBound& fb, double tau) const {
@@ -384,10 +558,44 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
       for (std::uint32_t p : pixels) sum_sq += fb[p].bound * fb[p].bound;
       bound_now = std::sqrt(std::max(0.0, sum_sq) / double(n));
     };
-    bound(covered);
-    std::uint64_t homogeneous = 0;
-    for (std::uint32_t p : covered) homogeneous += fb[p].homogeneous;
-    res.homogeneous = homogeneous;
+    // With estimate_first, the estimates of every pixel's coarse segments;
+    // the bounds come after the estimates' refinements (the region of
+    // interest's at once).
+    struct Candidate {
+      std::uint32_t pixel, key;
+      float error, cost;
+    };
+    std::vector<std::vector<Candidate>> chunks;
+    std::optional<SegmentEstimator> est;
+    auto count_homogeneous = [&] {
+      std::uint64_t homogeneous = 0;
+      for (std::uint32_t p : covered) homogeneous += fb[p].homogeneous;
+      res.homogeneous = homogeneous;
+    };
+    std::vector<std::uint32_t> roi_pixels;
+    if (options.roi)
+      for (std::uint32_t p : covered)
+        if (options.roi->contains(static_cast<int>(p % static_cast<std::uint32_t>(w)),
+                                  static_cast<int>(p / static_cast<std::uint32_t>(w)), w))
+          roi_pixels.push_back(p);
+    if (!options.estimate_first) {
+      bound(covered);
+      count_homogeneous();
+    } else {
+      bound(roi_pixels);
+      est.emplace(scene);
+      chunks.resize((covered.size() + 63) / 64);
+      tbb::parallel_for(std::size_t(0), chunks.size(), [&](std::size_t c) {
+        std::vector<SegmentEstimate> out;
+        for (std::size_t i = c * 64; i < std::min(covered.size(), c * 64 + 64); ++i) {
+          const std::uint32_t p = covered[i];
+          out.clear();
+          bounder.estimates(renderer, static_cast<int>(p % static_cast<std::uint32_t>(w)),
+                            static_cast<int>(p / static_cast<std::uint32_t>(w)), options.skip_homogeneous, *est, out);
+          for (const SegmentEstimate& e : out) chunks[c].push_back({p, e.key, e.error, e.cost});
+        }
+      });
+    }
     const Clock::duration b0 = Clock::now() - t0;
     work += b0;
     res.estimate_s += seconds(b0);
@@ -429,12 +637,119 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
     };
     if (options.roi) {
       selected.clear();
-      for (std::uint32_t p : covered)
-        if (options.roi->contains(static_cast<int>(p % static_cast<std::uint32_t>(w)),
-                                  static_cast<int>(p / static_cast<std::uint32_t>(w)), w) &&
-            fb[p].largest > 0.0)
-          selected.push_back(p);
+      for (std::uint32_t p : roi_pixels)
+        if (fb[p].largest > 0.0) selected.push_back(p);
       if (take(selected, 0.0)) return res;
+    }
+    if (est) {
+      // Single segments out of order, by estimated error per fine sample
+      // (SegmentEstimator), largest first, in batches of about 1/batches
+      // of the estimated fine samples. Estimates are made once, before any
+      // of them is refined; what they leave, the bound's rounds below take.
+      // A refined segment's bound leaves its pixel's sum (the walk gives
+      // the others the same bounds again), so the log's bound follows
+      // without a walk.
+      t0 = Clock::now();
+      // Buckets of half an octave of error per sample: an order as good as
+      // a sort for batches this size, in O(candidates) (at scale 4 there
+      // are millions).
+      constexpr int n_buckets = 96;
+      // Candidates stay grouped by pixel, in pixel order (the walks made
+      // them so); `order` lists them by bucket (a counting sort, stable).
+      std::vector<Candidate> cand;
+      {
+        std::size_t total = 0;
+        for (const auto& ch : chunks) total += ch.size();
+        cand.reserve(total);
+        for (const auto& ch : chunks) cand.insert(cand.end(), ch.begin(), ch.end());
+        chunks = {};
+      }
+      std::vector<std::uint8_t> bucket_of(cand.size());
+      std::vector<std::uint32_t> pixel_end(cand.size());  // the end of each candidate's pixel run
+      std::array<std::size_t, n_buckets + 1> first{};
+      double total_cost = 0.0;
+      for (std::size_t i = 0; i < cand.size(); ++i) {
+        int e = 0;
+        std::frexp(double(cand[i].error) / cand[i].cost, &e);  // q in [2^(e-1), 2^e)
+        const int b = std::clamp(-2 * e, 0, n_buckets - 1);
+        bucket_of[i] = static_cast<std::uint8_t>(b);
+        ++first[static_cast<std::size_t>(b) + 1];
+        total_cost += cand[i].cost;
+      }
+      std::vector<std::uint32_t> pixel_begin(cand.size());
+      for (std::size_t i = cand.size(); i-- > 0;)
+        pixel_end[i] = i + 1 < cand.size() && cand[i + 1].pixel == cand[i].pixel ? pixel_end[i + 1]
+                                                                                   : static_cast<std::uint32_t>(i + 1);
+      for (std::size_t i = 0; i < cand.size(); ++i)
+        pixel_begin[i] = i > 0 && cand[i - 1].pixel == cand[i].pixel ? pixel_begin[i - 1] : static_cast<std::uint32_t>(i);
+      for (int b = 0; b < n_buckets; ++b) first[static_cast<std::size_t>(b) + 1] += first[static_cast<std::size_t>(b)];
+      std::vector<std::uint32_t> order(cand.size());
+      {
+        std::array<std::size_t, n_buckets + 1> at = first;
+        for (std::size_t i = 0; i < cand.size(); ++i) order[at[bucket_of[i]]++] = static_cast<std::uint32_t>(i);
+      }
+      const Clock::duration e0 = Clock::now() - t0;
+      work += e0;
+      res.estimate_s += seconds(e0);
+      const double batch_cost = total_cost / options.batches;
+      // The phase works from estimates: its points log no bound.
+      bound_now = std::numeric_limits<double>::quiet_NaN();
+      std::vector<std::uint32_t> batch_cands;  // candidate indices
+      std::vector<Renderer::SegmentRefinement> segs;
+      std::vector<std::uint32_t> touched;
+      double cost = 0.0;
+      auto flush = [&]() {
+        if (batch_cands.empty()) return false;
+        t0 = Clock::now();
+        // Candidates lie in pixel order, a pixel's in key order: sorted
+        // indices give refine_segments its list in order.
+        std::sort(batch_cands.begin(), batch_cands.end());
+        segs.clear();
+        touched.clear();
+        for (std::uint32_t k : batch_cands) {
+          const Candidate& c = cand[k];
+          const std::uint32_t lo = c.key / f_max * f_max;
+          segs.push_back({c.pixel, lo, lo + f_max});
+          if (touched.empty() || touched.back() != c.pixel) touched.push_back(c.pixel);
+        }
+        const Clock::duration prep = Clock::now() - t0;
+        t0 = Clock::now();
+        renderer.refine_segments(segs, res.counters);
+        const Clock::duration ref = Clock::now() - t0;
+        work += prep + ref;
+        res.estimate_s += seconds(prep);
+        res.segments_estimated += segs.size();
+        refined += touched.size();
+        batch_cands.clear();
+        cost = 0.0;
+        return point(false);
+      };
+      // A pixel that comes up takes its candidates of the next `group`
+      // buckets too (an octave and a half): a refinement of one pixel has
+      // a cost of its own (its walk, its plane's pass), so fewer and larger
+      // ones (scale 1: 45,000 pixel refinements instead of 60,000, the
+      // same samples to each error level).
+      constexpr int group = 3;
+      std::vector<std::uint8_t> taken(cand.size(), 0);
+      for (std::uint32_t i : order) {
+        if (taken[i]) continue;
+        const int b = bucket_of[i];
+        for (std::size_t k = pixel_begin[i]; k < pixel_end[i]; ++k) {
+          if (taken[k] || bucket_of[k] > b + group) continue;
+          taken[k] = 1;
+          batch_cands.push_back(static_cast<std::uint32_t>(k));
+          cost += cand[k].cost;
+        }
+        if (cost >= batch_cost && flush()) return res;
+      }
+      if (flush()) return res;
+      // The bounds for the rounds below (every pixel has changed).
+      t0 = Clock::now();
+      bound(covered);
+      count_homogeneous();
+      const Clock::duration b1 = Clock::now() - t0;
+      work += b1;
+      res.estimate_s += seconds(b1);
     }
     double tau = 0.0;
     for (std::uint32_t p : covered) tau = std::max(tau, fb[p].refinable);

@@ -24,12 +24,16 @@
 // and the stop conditions are checked.
 #pragma once
 
+#include <algorithm>
 #include <cstdint>
 #include <functional>
 #include <limits>
 #include <optional>
 #include <string>
 #include <vector>
+
+#include <glm/vec3.hpp>
+#include <glm/vec4.hpp>
 
 #include "engine/renderer.h"
 
@@ -52,6 +56,14 @@ struct ProgressiveOptions {
   // segments: leave a segment coarse where the octree proves it
   // homogeneous under the transfer function (see FrontBound).
   bool skip_homogeneous = true;
+  // segments: before the bound's rounds, refine single segments out of
+  // order by their estimated error per fine sample (SegmentEstimator),
+  // largest first. Fewer samples to each error level (scale 1: 0.95 of a
+  // level-0 render to rmse 0.01 against 1.22), but the estimates of every
+  // segment come first (1.7 s at scale 4) and single segments cost more a
+  // sample to refine than fronts, so it comes later in time: off unless
+  // asked for (results/progressive/README.md).
+  bool estimate_first = false;
 };
 
 struct AnytimePoint {
@@ -85,8 +97,8 @@ struct ProgressiveResult {
   Counters counters;
   double estimate_s = 0.0;  // of elapsed, the time spent ordering pixels (bounding segments)
   // segments: coarse segments proved homogeneous (left coarse), and
-  // segments refined.
-  std::uint64_t homogeneous = 0, segments_refined = 0;
+  // segments refined (by the estimate phase: estimated).
+  std::uint64_t homogeneous = 0, segments_refined = 0, segments_estimated = 0;
 };
 
 // Runs the schedule on a renderer made for the scene with state.base = the
@@ -136,6 +148,99 @@ double pixel_estimate(const Renderer& renderer, int x, int y, std::vector<Render
 // where the structure's transmittance falls below tau / 4
 // (Renderer::key_below), a segment at least; with tau = 0, to the ray's
 // end if any segment is not proved homogeneous (FrontBounder::until).
+// What a coarse segment's fine samples are expected to look like, for the
+// schedule's order (an estimate, not a bound). The volume is cut into
+// cells of `cell`^3 voxels; a cell holds the mean over its voxels of the
+// opacity a sample there has at level 0 and of that opacity times the
+// shaded colour (the transfer function's colour lit by the headlight as
+// Scene::sample lights it, the gradient from central differences of the
+// voxels, the view along the camera's central direction). A segment's
+// expected fine composite is that of its sample positions' cell means, and
+// its estimated error the largest channel difference between that and its
+// coarse sample, times the estimated transmittance in front of it. Cells in
+// leaves the octree finds transparent are not visited. Built once per
+// transfer function and camera: one pass over the visible voxels.
+class SegmentEstimator {
+ public:
+  // Cells of `cell` voxels a side, rounded down to a power of two.
+  // The means over one voxel in `stride`^3 of each cell.
+  explicit SegmentEstimator(const Scene& scene, int cell = 4, int stride = 2);
+  // The cell of world point p, and its expected opacity-weighted colour
+  // (rgb) and opacity (a) of one level-0 sample.
+  std::size_t cell(const glm::dvec3& p) const {
+    std::size_t i = 0, m = 1;
+    for (int a = 0; a < 3; ++a) {
+      const double u = std::clamp(p[a] * inv_spacing_[a] - 0.5, 0.0, hi_[a]);
+      i += static_cast<std::size_t>(static_cast<std::int64_t>(u) >> shift_) * m;
+      m *= static_cast<std::size_t>(cells_[a]);
+    }
+    return i;
+  }
+  const glm::vec4& stat(std::size_t cell) const { return stats_[cell]; }
+  // The composite of the level-0 samples at keys [i0, i1] of a ray
+  // (origin o, direction d, step `step`): premultiplied rgb, alpha; and
+  // how many of them fall in cells that hold something. Samples go in runs
+  // that share a cell (along each axis the cell index is monotone, and the
+  // run ends at the nearest cell face), each run composited at once.
+  glm::vec4 composite(const glm::dvec3& o, const glm::dvec3& d, double step, std::uint32_t i0, std::uint32_t i1,
+                      int& visible) const {
+    glm::vec4 sum(0.0f);
+    visible = 0;
+    if (i1 < i0) return sum;
+    double u[3], du[3];
+    for (int a = 0; a < 3; ++a) {
+      u[a] = (o[a] + d[a] * ((double(i0) + 0.5) * step)) * inv_spacing_[a] - 0.5;
+      du[a] = d[a] * step * inv_spacing_[a];
+    }
+    const double side = double(std::int64_t(1) << shift_);
+    float te = 1.0f;
+    for (std::uint32_t i = i0; i <= i1;) {
+      std::size_t c = 0, mul = 1;
+      std::uint32_t run = i1 - i + 1;
+      for (int a = 0; a < 3; ++a) {
+        const double ua = std::clamp(u[a], 0.0, hi_[a]);
+        const std::int64_t ca = static_cast<std::int64_t>(ua) >> shift_;
+        c += static_cast<std::size_t>(ca) * mul;
+        mul *= static_cast<std::size_t>(cells_[a]);
+        // Samples left in this cell along axis a (the clamped faces hold
+        // the outermost cells: no face there).
+        double left = double(run);
+        if (du[a] > 1e-12 && u[a] < hi_[a])
+          left = std::floor((double(ca + 1) * side - u[a]) / du[a]) + 1.0;
+        else if (du[a] < -1e-12 && u[a] > 0.0)
+          left = std::floor((u[a] - double(ca) * side) / -du[a]) + 1.0;
+        if (left < double(run)) run = static_cast<std::uint32_t>(std::max(1.0, left));
+      }
+      const glm::vec4& m = stats_[c];
+      if (m.a > 0.0f) {
+        visible += static_cast<int>(run);
+        // run samples of one cell: sum over j < run of (1 - a)^j, and (1 - a)^run.
+        float keep = 1.0f, series = 0.0f;
+        for (std::uint32_t j = 0; j < run; ++j) series += keep, keep *= 1.0f - m.a;
+        sum += te * series * m;
+        te *= keep;
+      }
+      for (int a = 0; a < 3; ++a) u[a] += double(run) * du[a];
+      i += run;
+    }
+    return sum;
+  }
+  const glm::vec4& at(const glm::dvec3& p) const { return stats_[cell(p)]; }
+  std::size_t bytes() const { return stats_.size() * sizeof(glm::vec4); }
+
+ private:
+  int shift_;  // cells of 2^shift_ voxels a side
+  std::int64_t cells_[3];
+  double hi_[3];  // the last voxel index per axis
+  glm::dvec3 inv_spacing_;
+  std::vector<glm::vec4> stats_;
+};
+struct SegmentEstimate {
+  std::uint32_t key;  // the segment's first key
+  float error;        // estimated change of the pixel if it is refined
+  float cost;         // its fine samples outside empty cells (at least 1)
+};
+
 struct FrontBound {
   double bound = 0.0;         // on the pixel's error, every channel
   double refinable = 0.0;     // the part refinement can remove
@@ -150,12 +255,19 @@ class FrontBounder {
   // The bound of pixel (x, y) of `renderer` (a renderer of the same scene
   // whose pixel is at the bounder's level).
   FrontBound bound(const Renderer& renderer, int x, int y, bool skip_homogeneous = true) const;
+  // Appends to `out` an estimate for each coarse segment of pixel (x, y)
+  // behind its front (SegmentEstimator), front to back, while the
+  // estimated transmittance in front is at least 1e-3: those whose
+  // estimated error exceeds 1e-6, none the bound proves homogeneous.
+  void estimates(const Renderer& renderer, int x, int y, bool skip_homogeneous, const SegmentEstimator& est,
+                 std::vector<SegmentEstimate>& out) const;
   // The front for threshold tau of a pixel whose bound is fb (no walk).
   std::uint32_t until(const Renderer& renderer, int x, int y, const FrontBound& fb, double tau) const;
   struct Leaf {
     float lo, hi;             // sampled value range
     bool unknown, constant;   // a non-finite voxel; one opacity and colour
     double a_lo, a_hi;        // a sample's opacity at the level's spacing
+    double f_lo, f_hi;        // the composite of a whole coarse segment's fine samples at a_lo, a_hi
     glm::dvec3 c_lo, c_hi;    // its shaded colour
   };
 

@@ -157,10 +157,16 @@ std::vector<std::uint32_t> Renderer::advance_segments(std::span<const SegmentRef
       for (int x = 0; x < w; ++x) state_.fine_base[static_cast<std::size_t>(y) * w + x] = scene_.first_key(x, y);
     state_.fine_bits.assign(n * static_cast<std::size_t>(words), 0);
   }
-  std::vector<SegmentRefinement> sorted(list.begin(), list.end());
-  std::sort(sorted.begin(), sorted.end(), [](const SegmentRefinement& a, const SegmentRefinement& b) {
+  const auto before = [](const SegmentRefinement& a, const SegmentRefinement& b) {
     return a.pixel < b.pixel || (a.pixel == b.pixel && a.lo < b.lo);
-  });
+  };
+  thread_local std::vector<SegmentRefinement> copy;
+  std::span<const SegmentRefinement> sorted = list;
+  if (!std::is_sorted(list.begin(), list.end(), before)) {
+    copy.assign(list.begin(), list.end());
+    std::sort(copy.begin(), copy.end(), before);
+    sorted = copy;
+  }
   std::vector<std::uint32_t> changed;
   spans.clear();
   starts.clear();
@@ -237,6 +243,21 @@ void refined_segments(const Scene& scene, const SceneState& before, const Refine
     const std::uint32_t lo = std::max((r.key_lo + f - 1) / f * f, scene.fine_until(before, x, y));
     const std::uint64_t end_key = (std::uint64_t(hi) + f - 1) / f * f;
     if (lo < hi) out.push_back({lo, static_cast<std::uint32_t>(end_key)});
+    return;
+  }
+  if (!std::any_of(before.refinements.begin(), before.refinements.end(),
+                   [&](const Refinement& e) { return e.region.contains(x, y, scene.width()); })) {
+    // Only refined segments (fine_bits) besides the pixel's own level: the
+    // coarse segments are those of its level not at level 0.
+    const auto f = static_cast<std::uint32_t>(scene.factor(scene.pixel_level(before, x, y)));
+    if (f <= static_cast<std::uint32_t>(fr)) return;
+    for (std::uint32_t j = std::max((r.key_lo + f - 1) / f * f, scene.fine_until(before, x, y)); j < hi; j += f)
+      if (!scene.fine_at(before, x, y, j)) {
+        if (!out.empty() && out.back().hi == j)
+          out.back().hi = j + f;
+        else
+          out.push_back({j, j + f});
+      }
     return;
   }
   for (std::uint32_t j = r.key_lo - r.key_lo % f_max; j < hi;) {

@@ -108,6 +108,8 @@ class Renderer {
   struct Contribution {
     std::uint32_t key;
     float weight;
+    float opacity = 0.0f;          // the stored sample's
+    std::uint8_t rgb[3] = {0, 0, 0};  // its colour, 8 bits a channel
   };
   virtual bool contributions(int x, int y, std::vector<Contribution>& out) const {
     (void)x, (void)y;

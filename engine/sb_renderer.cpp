@@ -161,7 +161,8 @@ class SbRenderer final : public Renderer {
     const std::size_t i = index(x, y);
     for (auto it = store_.begin(i), end = store_.end(i); it != end; ++it) {
       const auto& n = *it;
-      if (n.opacity > 0.0f) out.push_back({static_cast<std::uint32_t>(n.object_num), static_cast<float>(t * n.opacity)});
+      if (n.opacity > 0.0f)
+        out.push_back({static_cast<std::uint32_t>(n.object_num), static_cast<float>(t * n.opacity), n.opacity, {n.r, n.g, n.b}});
       t *= 1.0 - double(n.opacity);
     }
     return true;

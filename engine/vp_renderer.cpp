@@ -158,7 +158,8 @@ class VpRenderer final : public Renderer {
     out.clear();
     if (!plane_) return true;
     const double n = plane_->cells_per_pixel();
-    for (const SampleRecord& r : plane_->samples(x, y)) out.push_back({r.id, static_cast<float>(r.count / n)});
+    for (const SampleRecord& r : plane_->samples(x, y))
+      out.push_back({r.id, static_cast<float>(r.count / n), r.opacity, {r.rgb[0], r.rgb[1], r.rgb[2]}});
     return true;
   }
 

@@ -111,7 +111,8 @@ std::string fmt(double v, int digits = 4) { return std::isfinite(v) ? format_num
 
 int cmd_progressive(Args& args) {
   std::vector<std::string> valued{"volume", "tf",      "grid",    "phantom", "scale",      "method", "out",
-                                  "levels", "budget-s", "target-rmse", "roi", "batches", "repeat", "sb-samples", "schedule"};
+                                  "levels", "budget-s", "target-rmse", "roi", "batches", "repeat", "sb-samples", "schedule",
+                                  "segment-order"};
   for (const auto& o : scene_option_names()) valued.push_back(o);
   for (const auto& o : plane_option_names()) valued.push_back(o);
   args.accept(valued, {"no-shading", "no-images", "same-leaves"});
@@ -120,18 +121,22 @@ int cmd_progressive(Args& args) {
         "usage: vplane progressive [--volume] FILE | --phantom KIND [--scale S]  --out DIR\n"
         "                          [--method vp|sb|sb-array|exact[,...]] [--tf TF.json] [--grid NAME]\n"
         "                          [--levels L] [--budget-s T] [--target-rmse E] [--roi x0,y0,x1,y1]\n"
-        "                          [--batches N] [--schedule segments|pixels] [--same-leaves] [--repeat R]\n"
+        "                          [--batches N] [--schedule segments|pixels] [--segment-order estimate|bound]\n"
+        "                          [--same-leaves] [--repeat R]\n"
         "                          [--no-images] [camera, sampling and plane options\n"
         "                          as for vplane render]\n\n"
         "A coarse image from level L of the pyramid (default 3: samples 2^L steps apart, opacity\n"
         "corrected, each level's octree leaves as wide in the volume as level 0's unless\n"
         "--same-leaves), then refinement until level 0, the time budget T (work time, s) or the error\n"
         "target E (rmse against the exact level-0 image). exact re-renders each level from scratch.\n"
-        "--schedule segments (default): vp and sb take each ray's front to level 0, segment by\n"
-        "segment, the pixels with the largest error bound first (octree value ranges through the\n"
-        "transfer function and the transmittance left behind the front), in rounds of a falling\n"
-        "threshold, leaving coarse what the bound proves homogeneous; the rmse bound is logged with\n"
-        "each point. --schedule pixels: passes that take every pixel one level finer, the region of\n"
+        "--schedule segments (default): vp and sb take each ray's front to level 0 where the error\n"
+        "bound says the image needs it (octree value ranges through the transfer function and the\n"
+        "transmittance left behind the front), in rounds of a falling threshold, leaving coarse\n"
+        "what the bound proves homogeneous; the rmse bound is logged with each point.\n"
+        "--segment-order estimate: first refine single coarse segments out of order by their\n"
+        "estimated error per fine sample (the expected composite of their fine samples from the\n"
+        "volume's cell means against the stored coarse sample), largest first, then the rounds\n"
+        "(fewer samples, more time; those points log no bound). --schedule pixels: passes that take every pixel one level finer, the region of\n"
         "interest first, then by an error estimate (octree value range times the share of the pixel\n"
         "each sample holds). vp refines through the virtual plane's refinement operator, sb and\n"
         "sb-array by inserting nodes. Batches of 1/N of the covered pixels (default 16). Several\n"
@@ -155,6 +160,9 @@ int cmd_progressive(Args& args) {
   const int batches = static_cast<int>(args.get_int("batches", 16, 1, 4096));
   const std::string schedule = args.get_or("schedule", "segments");
   const bool coarse_leaves = !args.flag("same-leaves");
+  const std::string order = args.get_or("segment-order", "bound");
+  if (order != "estimate" && order != "bound")
+    throw datasets::InputError(args.command(), "--segment-order must be estimate or bound, not '" + order + "'");
   if (schedule != "pixels" && schedule != "segments")
     throw datasets::InputError(args.command(), "--schedule must be pixels or segments, not '" + schedule + "'");
   const int repeat = static_cast<int>(args.get_int("repeat", 1, 1, 100));
@@ -236,6 +244,7 @@ int cmd_progressive(Args& args) {
   popt.roi = roi;
   popt.batches = batches;
   popt.schedule = schedule == "segments" ? engine::Schedule::segments : engine::Schedule::pixels;
+  popt.estimate_first = order == "estimate";
   install_interrupt_handlers();
   // Freed memory stays with the process, so that no method pays the page
   // faults of memory another method just gave back; with several runs, one
@@ -318,7 +327,7 @@ int cmd_progressive(Args& args) {
   md << "Volume " << datasets::to_string(vol->dims()) << ", camera " << camera.describe() << ", first image from level "
      << top << " (samples " << (1 << top) << " steps apart), step " << so.step << ", termination " << so.termination
      << ", vp K = " << pc.rate << ", " << batches << " batches a pass" << (roi ? ", with a region of interest" : "")
-     << ", schedule " << schedule
+     << ", schedule " << schedule << (schedule == "segments" ? " (" + order + " order)" : std::string())
      << "; " << repeat << " run(s) per method, interleaved; times are medians of work time (error measurement and "
      << "image writing excluded). Error: rmse over RGBA against the exact level-0 image.\n\n";
   md << "| method | first image (s) | its rmse | ";

@@ -186,7 +186,7 @@ NodeRef Octree::leaf_at(const glm::dvec3& p) const {
   std::int64_t idx[3];
   for (int a = 0; a < 3; ++a) {
     const double u = std::clamp(p[a] / sp[a] - 0.5, 0.0, double(dim[a] - 1));
-    idx[a] = static_cast<std::int64_t>(u) / leaf_;
+    idx[a] = leaf_shift_ >= 0 ? static_cast<std::int64_t>(u) >> leaf_shift_ : static_cast<std::int64_t>(u) / leaf_;
   }
   return {0, idx[0], idx[1], idx[2]};
 }

@@ -643,6 +643,15 @@ ok "progressive segments" progressive sloth.vdb --method vp,sb --levels 2 --sche
     exit !(n >= 4 && bad == 0 && lvl["vp"] == 0 && lvl["sb"] == 0 && last["vp"] < 0.01 && last["sb"] <= 0.5 / 255) }' pg3/anytime.csv &&
   passed=$((passed + 1)) || fail "progressive segments: $(tail -4 pg3/anytime.csv)"
 bad "progressive schedule" "--schedule must be pixels or segments" progressive sloth.vdb --schedule levels --out pg3
+# Estimates first: the same end, and the points after the estimate phase
+# carry a bound at least their rmse (the phase's own log none).
+ok "progressive segment order estimate" progressive sloth.vdb --method vp,sb --levels 2 --segment-order estimate --no-images --out pg4 2>/dev/null &&
+  grep -q 'schedule segments (estimate order)' pg4/anytime.md &&
+  awk -F, '!/^#/ && $1 != "method" { n++; if ($11 == "") nob++; else if ($11 + 0 < $6 + 0) bad++; last[$1] = $6; lvl[$1] = $7 } END {
+    exit !(n >= 4 && nob >= 3 && bad == 0 && lvl["vp"] == 0 && lvl["sb"] == 0 && last["vp"] < 0.01 && last["sb"] <= 0.5 / 255) }' pg4/anytime.csv &&
+  passed=$((passed + 1)) || fail "progressive segment order estimate: $(tail -4 pg4/anytime.csv)"
+bad "progressive segment order" "--segment-order must be estimate or bound" progressive sloth.vdb --segment-order best --out pg4
+rm -rf pg4
 rm -rf pg pg2
 bad "progressive unknown method" "bogus" progressive sloth.vdb --method vp,bogus --out pgx
 bad "progressive method twice" "twice" progressive sloth.vdb --method vp,vp --out pgx

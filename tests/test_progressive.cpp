@@ -14,6 +14,7 @@
 
 #include "datasets/phantom.h"
 #include "datasets/transfer_function.h"
+#include "engine/compositor.h"
 #include "engine/progressive.h"
 #include "engine/renderer.h"
 #include "octree/pyramid.h"
@@ -347,18 +348,27 @@ TEST(Progressive, ImagesAndCountersDoNotDependOnThreadsOrRuns) {
   engine::SceneOptions o;
   o.termination = 0.02;
   auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
-  for (engine::Schedule schedule : {engine::Schedule::pixels, engine::Schedule::segments}) {
-    SCOPED_TRACE(schedule == engine::Schedule::pixels ? "pixels" : "segments");
+  for (int variant = 0; variant < 3; ++variant) {
+    const engine::Schedule schedule = variant == 0 ? engine::Schedule::pixels : engine::Schedule::segments;
+    SCOPED_TRACE(variant == 0 ? "pixels" : variant == 1 ? "segments, bound order" : "segments, estimates first");
     engine::ProgressiveOptions po;
     po.schedule = schedule;
+    po.estimate_first = variant == 2;
     // 1 thread, 2 threads, and 2 threads again (run to run).
-    std::vector<glm::vec4> img[3];
+    std::vector<glm::vec4> img[3], early[3];
     std::uint64_t samples[3], cells[3];
     std::size_t points[3];
     for (int k = 0; k < 3; ++k) {
       tbb::global_control gc(tbb::global_control::max_allowed_parallelism, static_cast<std::size_t>(k == 0 ? 1 : 2));
       auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(8));
-      const auto res = engine::run_progressive(*r, po);
+      // An image on the way too: the order does not depend on the threads.
+      engine::ProgressiveHooks hooks;
+      int seen = 0;
+      hooks.point = [&](const engine::Renderer& rr, const engine::AnytimePoint&) {
+        if (++seen == 3) early[k] = rr.image();
+      };
+      const auto res = engine::run_progressive(*r, po, hooks);
+      ASSERT_GE(seen, 3);
       img[k] = r->image();
       samples[k] = res.counters.samples;
       cells[k] = res.counters.cells_written;
@@ -366,6 +376,7 @@ TEST(Progressive, ImagesAndCountersDoNotDependOnThreadsOrRuns) {
     }
     for (int k = 1; k < 3; ++k) {
       EXPECT_EQ(img[0], img[k]);
+      EXPECT_EQ(early[0], early[k]);
       EXPECT_EQ(samples[0], samples[k]);
       EXPECT_EQ(cells[0], cells[k]);
       EXPECT_EQ(points[0], points[k]);
@@ -383,6 +394,8 @@ TEST(ProgressiveSegments, ZeroTargetGivesTheFullRefinementsImage) {
   auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
   for (auto m : {engine::Method::vp, engine::Method::sb, engine::Method::exact}) {
     SCOPED_TRACE(std::string(engine::method_name(m)));
+   for (bool estimate_first : {false, true}) {
+    SCOPED_TRACE(estimate_first ? "estimates first" : "bound order");
     auto full = engine::make_renderer(m, *sc, at(2), plane(8));
     auto seg = engine::make_renderer(m, *sc, at(2), plane(8));
     engine::ProgressiveOptions po;
@@ -390,7 +403,11 @@ TEST(ProgressiveSegments, ZeroTargetGivesTheFullRefinementsImage) {
     const auto rf = engine::run_progressive(*full, po);
     po.schedule = engine::Schedule::segments;
     po.skip_homogeneous = false;
+    po.estimate_first = estimate_first;
     const auto rs = engine::run_progressive(*seg, po);
+    if (estimate_first && m != engine::Method::exact) {  // exact renders whole levels
+      EXPECT_GT(rs.segments_estimated, 0u);
+    }
     EXPECT_EQ(rs.stopped_by, "level 0");
     EXPECT_EQ(seg->validate(), "");
     if (m != engine::Method::vp) {
@@ -403,6 +420,7 @@ TEST(ProgressiveSegments, ZeroTargetGivesTheFullRefinementsImage) {
       // Fronts stop where nothing behind can show: fewer samples.
       EXPECT_LE(rs.counters.samples, rf.counters.samples);
     }
+   }
   }
 }
 
@@ -423,12 +441,15 @@ TEST(ProgressiveSegments, TheBoundIsNeverBelowTheMeasuredError) {
     engine::Counters c;
     ref->render(c);
     const auto truth = ref->image();
-    for (auto m : {engine::Method::vp, engine::Method::sb}) {
-      SCOPED_TRACE(std::string(engine::method_name(m)) + (persp ? " perspective" : " ortho"));
+    for (auto m : {engine::Method::vp, engine::Method::sb})
+      for (bool estimate_first : {false, true}) {
+      SCOPED_TRACE(std::string(engine::method_name(m)) + (persp ? " perspective" : " ortho") +
+                   (estimate_first ? ", estimates first" : ", bound order"));
       auto r = engine::make_renderer(m, *sc, at(2), plane(8));
       engine::ProgressiveOptions po;
       po.batches = 6;
       po.schedule = engine::Schedule::segments;
+      po.estimate_first = estimate_first;
       engine::ProgressiveHooks hooks;
       int checked = 0;
       hooks.error = [&](const engine::Renderer& rr) {
@@ -449,10 +470,22 @@ TEST(ProgressiveSegments, TheBoundIsNeverBelowTheMeasuredError) {
       };
       const auto res = engine::run_progressive(*r, po, hooks);
       EXPECT_GE(checked, 3);
-      // The first image's point comes before the first bound.
+      // The first image's point comes before the first bound, and the
+      // estimate phase's points log none (it works from estimates): after
+      // the first bound every point has one.
       ASSERT_GE(res.log.size(), 3u);
-      for (std::size_t k = 1; k < res.log.size(); ++k) EXPECT_GE(res.log[k].bound, res.log[k].rmse);
-      EXPECT_LT(res.log.back().bound, res.log[1].bound);
+      std::size_t first = 1;
+      if (estimate_first) {
+        while (first < res.log.size() && std::isnan(res.log[first].bound)) ++first;
+        EXPECT_GT(res.segments_estimated, 0u);
+        EXPECT_GT(first, 1u);
+      }
+      ASSERT_LT(first + 1, res.log.size());
+      for (std::size_t k = first; k < res.log.size(); ++k) EXPECT_GE(res.log[k].bound, res.log[k].rmse) << k;
+      EXPECT_LE(res.log.back().bound, res.log[first].bound);
+      if (!estimate_first) {
+        EXPECT_LT(res.log.back().bound, res.log[first].bound);
+      }
     }
   }
 }
@@ -467,9 +500,12 @@ TEST(ProgressiveSegments, HomogeneousSegmentsAreNeverRefined) {
   auto ref = engine::make_renderer(engine::Method::exact, *sc, at(0));
   engine::Counters c;
   ref->render(c);
+  for (bool estimate_first : {false, true}) {
+  SCOPED_TRACE(estimate_first ? "estimates first" : "bound order");
   auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(8));
   engine::ProgressiveOptions po;
   po.schedule = engine::Schedule::segments;
+  po.estimate_first = estimate_first;
   const auto res = engine::run_progressive(*r, po);
   EXPECT_GT(res.homogeneous, 0u);
   for (int y = 0; y < sc->height(); ++y)
@@ -478,9 +514,12 @@ TEST(ProgressiveSegments, HomogeneousSegmentsAreNeverRefined) {
       EXPECT_EQ(b.largest, 0.0) << x << "," << y;
       EXPECT_GT(b.homogeneous, 0u);
     }
-  // Each ray's front went no further than its first segment (the one at the face).
+  // Each ray's front went no further than its first segment (the one at
+  // the face), and the estimates took no other segment.
   EXPECT_LE(res.segments_refined, static_cast<std::uint64_t>(sc->width()) * sc->height());
+  EXPECT_LE(res.segments_estimated, static_cast<std::uint64_t>(sc->width()) * sc->height());
   EXPECT_LE(max_diff(r->image(), ref->image()), 1.0 / 64 + 1.0 / 255);
+  }
 }
 
 // Segments refined out of order (refine_segments), in seeded random
@@ -601,6 +640,32 @@ TEST(ProgressiveSegments, AllSegmentsOutOfOrderGiveTheFullFrontsImage) {
     } else {
       EXPECT_LE(max_diff(a->image(), b->image()), 2e-6);
     }
+  }
+}
+
+// The estimator's cell means, by hand: a volume of one value has no
+// gradient, so every cell holds that value's opacity and its colour lit
+// flat (ambient + diffuse), or unlit without shading; cells of a
+// transparent value hold nothing.
+TEST(ProgressiveSegments, EstimatorCellMeansByHand) {
+  for (int shaded = 0; shaded < 2; ++shaded) {
+    auto v = std::make_shared<datasets::Volume>(datasets::Dims{12, 10, 16}, 100.0f);
+    for (std::int64_t z = 0; z < 4; ++z)
+      for (std::int64_t y = 0; y < 10; ++y)
+        for (std::int64_t x = 0; x < 12; ++x) v->at(x, y, z) = -1000.0f;  // air in front
+    engine::SceneOptions o;
+    o.shading.enabled = shaded != 0;
+    auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), o, 2);
+    const engine::SegmentEstimator est(*sc, 4, 1);
+    const auto s = sc->tf().lookup(100.0f);
+    const double a = engine::correct_opacity(s.opacity, sc->opacity_ratio(0));
+    ASSERT_GT(a, 0.0);
+    const double light = shaded ? o.shading.ambient + o.shading.diffuse : 1.0;
+    // A cell well inside the body (no face within one voxel of it).
+    const glm::vec4 m = est.at(glm::dvec3(6.0, 5.0, 10.0));
+    EXPECT_NEAR(m.a, a, 1e-6);
+    for (int c = 0; c < 3; ++c) EXPECT_NEAR(m[c], a * std::min(1.0, double(s.colour[c]) * light), 1e-6);
+    EXPECT_EQ(est.at(glm::dvec3(6.0, 5.0, 1.5)), glm::vec4(0.0f));
   }
 }
 
