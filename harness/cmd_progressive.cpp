@@ -23,6 +23,7 @@
 #include "harness/image_io.h"
 #include "harness/interrupt.h"
 #include "harness/options.h"
+#include "harness/progressive_study.h"
 #include "harness/run_info.h"
 #include "harness/scene_setup.h"
 #include "octree/pyramid.h"
@@ -115,14 +116,14 @@ int cmd_progressive(Args& args) {
                                   "segment-order"};
   for (const auto& o : scene_option_names()) valued.push_back(o);
   for (const auto& o : plane_option_names()) valued.push_back(o);
-  args.accept(valued, {"no-shading", "no-images", "same-leaves"});
+  args.accept(valued, {"no-shading", "no-images", "same-leaves", "study"});
   if (args.help()) {
     std::printf(
         "usage: vplane progressive [--volume] FILE | --phantom KIND [--scale S]  --out DIR\n"
         "                          [--method vp|sb|sb-array|exact[,...]] [--tf TF.json] [--grid NAME]\n"
         "                          [--levels L] [--budget-s T] [--target-rmse E] [--roi x0,y0,x1,y1]\n"
         "                          [--batches N] [--schedule segments|pixels] [--segment-order estimate|bound]\n"
-        "                          [--same-leaves] [--repeat R]\n"
+        "                          [--same-leaves] [--repeat R] [--study]\n"
         "                          [--no-images] [camera, sampling and plane options\n"
         "                          as for vplane render]\n\n"
         "A coarse image from level L of the pyramid (default 3: samples 2^L steps apart, opacity\n"
@@ -143,7 +144,10 @@ int cmd_progressive(Args& args) {
         "methods run interleaved, R times each (default 1; with more, one warm-up run each first).\n"
         "Writes DIR/anytime.csv (method, run, elapsed_s, samples, rmse, ..., bound),\n"
         "DIR/anytime.md (median time to each error level, bytes by structure), DIR/reference.png and\n"
-        "each pass's image of the first run, DIR/<method>_L<level>.png, unless --no-images.\n");
+        "each pass's image of the first run, DIR/<method>_L<level>.png, unless --no-images.\n"
+        "--study: no schedule; how few fine samples reach the error target (default 0.01) with\n"
+        "every segment's error known (best fronts, best whole pixels, single segments) against\n"
+        "the rules the schedules follow: DIR/study.csv and DIR/study.md.\n");
     return 0;
   }
   // The volume: a file or a phantom.
@@ -235,6 +239,11 @@ int cmd_progressive(Args& args) {
   const std::vector<glm::vec4> truth = ref->image();
   if (images) write_image((fs::path(out) / "reference.png").string(), w, h, truth);
 
+  if (args.flag("study")) {
+    write_progressive_study(scene, top, truth, target > 0.0 ? target : 0.01, out, run_info());
+    std::printf("wrote %s and study.md\n", (fs::path(out) / "study.csv").string().c_str());
+    return 0;
+  }
   engine::RendererOptions ro;
   ro.plane = pc;
   ro.sb_samples = keep;

@@ -41,6 +41,7 @@ harness_sources = files(
   'cmd_error_time.cpp',
   'cmd_scaling.cpp',
   'cmd_progressive.cpp',
+  'progressive_study.cpp',
   'cmd_peer.cpp',
 )
 vplane_exe = executable('vplane', harness_sources, viewer_sources,

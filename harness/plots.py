@@ -239,13 +239,28 @@ def progressive(d):
         sets.append((os.path.basename(os.path.normpath(d)), d))
     if not sets:
         raise ValueError("no anytime.csv in it or in its folders")
-    fig, axes = plt.subplots(1, len(sets), figsize=(6.5 * len(sets), 4.8), squeeze=False)
-    for ax, (name, sub) in zip(axes[0], sets):
+    # Top row against work time, bottom row against volume samples (run 0).
+    fig, axes = plt.subplots(2, len(sets), figsize=(6.5 * len(sets), 9.2), squeeze=False)
+    for col, (name, sub) in enumerate(sets):
+        ax = axes[0][col]
         rows = read_csv(os.path.join(sub, "anytime.csv"))
         runs = {}
         for r in rows:
             runs.setdefault((r["method"], int(r["run"])), []).append(r)
         floor = 1e-4
+        sx = axes[1][col]
+        for (m, k), pts in sorted(runs.items()):
+            if k != 0:
+                continue
+            sx.step([int(p["samples"]) / 1e6 for p in pts], [max(float(p["rmse"]), floor) for p in pts], where="post",
+                    color=COLOURS.get(m, "gray"), lw=1.8, label=m)
+        sx.axhline(0.01, color="black", lw=0.6, ls="--")
+        sx.set_yscale("log")
+        sx.set_xlabel("volume samples taken (millions)")
+        sx.set_ylabel("rmse against exact level 0")
+        sx.set_title(f"{name}: error against samples, run 0 (dashed: rmse 0.01)")
+        sx.grid(True, which="both", alpha=0.3)
+        sx.legend()
         for (m, k), pts in sorted(runs.items()):
             xs = [float(p["elapsed_s"]) for p in pts]
             ys = [max(float(p["rmse"]), floor) for p in pts]
