@@ -653,11 +653,12 @@ ok "progressive segment order estimate" progressive sloth.vdb --method vp,sb --l
 bad "progressive segment order" "--segment-order must be estimate or bound" progressive sloth.vdb --segment-order best --out pg4
 # The study: the best fronts never need more samples than the best whole
 # pixels (a whole pixel is one of a pixel's fronts), and every row has a total.
-ok "progressive study" progressive sloth.vdb --levels 2 --study --out pg4 2>/dev/null &&
-  [ -s pg4/study.md ] && [ ! -e pg4/anytime.csv ] &&
+ok "progressive study" progressive sloth.vdb --levels 2 --study --out pg5 2>/dev/null &&
+  [ -s pg5/study.md ] && [ ! -e pg5/anytime.csv ] &&
   awk -F, '!/^#/ && $1 != "selection" { n++ } /^"fronts/ { fronts = $3 } /^"whole pixels/ { whole = $3 }
-    END { exit !(n >= 8 && fronts != "" && fronts + 0 <= whole + 0) }' pg4/study.csv &&
-  passed=$((passed + 1)) || fail "progressive study: $(tail -6 pg4/study.csv 2>/dev/null)"
+    END { exit !(n >= 8 && fronts != "" && fronts + 0 <= whole + 0) }' pg5/study.csv &&
+  passed=$((passed + 1)) || fail "progressive study: $(tail -6 pg5/study.csv 2>/dev/null)"
+rm -rf pg5
 rm -rf pg4
 rm -rf pg pg2
 bad "progressive unknown method" "bogus" progressive sloth.vdb --method vp,bogus --out pgx
