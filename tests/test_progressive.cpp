@@ -669,32 +669,21 @@ TEST(ProgressiveSegments, EstimatorCellMeansByHand) {
   }
 }
 
-TEST(ProgressiveSegments, RefineSegmentsRejectsBadInput) {
-  auto v = shells(57);
-  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), {}, 2);
-  auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(4));
-  engine::Counters c;
-  r->render(c);
-  using S = engine::Renderer::SegmentRefinement;
-  const std::vector<S> off{{static_cast<std::uint32_t>(sc->width() * sc->height()), 0, 4}};
-  EXPECT_THROW(r->refine_segments(off, c), std::invalid_argument);
-  const std::vector<S> odd{{0, 0, 3}}, empty{{0, 4, 4}}, past{{0, 0, 1u << 30}};
-  EXPECT_THROW(r->refine_segments(odd, c), std::invalid_argument);
-  EXPECT_THROW(r->refine_segments(empty, c), std::invalid_argument);
-  EXPECT_THROW(r->refine_segments(past, c), std::invalid_argument);
-  EXPECT_EQ(r->validate(), "");
-}
-
-TEST(ProgressiveSegments, RefineFrontsRejectsBadInput) {
+TEST(ProgressiveSegments, RefineFrontsAndSegmentsRejectBadInput) {
   auto v = shells(54);
   auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), {}, 2);
   auto r = engine::make_renderer(engine::Method::vp, *sc, at(2), plane(4));
   engine::Counters c;
   r->render(c);
-  const std::vector<engine::Renderer::FrontRefinement> off{{static_cast<std::uint32_t>(sc->width() * sc->height()), 4}};
+  const auto outside = static_cast<std::uint32_t>(sc->width() * sc->height());
+  const std::vector<engine::Renderer::FrontRefinement> off{{outside, 4}};
   EXPECT_THROW(r->refine_fronts(off, c), std::invalid_argument);
   const std::vector<engine::Renderer::FrontRefinement> odd{{0, 3}};
   EXPECT_THROW(r->refine_fronts(odd, c), std::invalid_argument);
+  using S = engine::Renderer::SegmentRefinement;
+  const std::vector<S> s_off{{outside, 0, 4}}, s_odd{{0, 0, 3}}, s_empty{{0, 4, 4}}, s_past{{0, 0, 1u << 30}};
+  for (const auto* bad : {&s_off, &s_odd, &s_empty, &s_past}) EXPECT_THROW(r->refine_segments(*bad, c), std::invalid_argument);
+  EXPECT_EQ(r->validate(), "");
 }
 
 TEST(TransferFunctionRange, RampsClassesAndGaps) {
