@@ -477,11 +477,14 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
   int level = top;  // the coarsest level of a covered pixel
   std::size_t refined = 0;
   double bound_now = std::numeric_limits<double>::quiet_NaN();
+  // The segment order by estimates bounds every pixel only after its
+  // estimate phase: until then its points log no bound.
+  bool bounds_logged = !(options.schedule == Schedule::segments && options.estimate_first);
 
   // One point of the log; true when a stop condition holds.
   auto point = [&](bool pass_end) {
     AnytimePoint p;
-    p.bound = bound_now;
+    p.bound = bounds_logged ? bound_now : std::numeric_limits<double>::quiet_NaN();
     p.elapsed_s = seconds(work);
     p.samples = res.counters.samples;
     if (hooks.error) p.rmse = hooks.error(renderer);
@@ -583,18 +586,6 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
       count_homogeneous();
     } else {
       bound(roi_pixels);
-      est.emplace(scene);
-      chunks.resize((covered.size() + 63) / 64);
-      tbb::parallel_for(std::size_t(0), chunks.size(), [&](std::size_t c) {
-        std::vector<SegmentEstimate> out;
-        for (std::size_t i = c * 64; i < std::min(covered.size(), c * 64 + 64); ++i) {
-          const std::uint32_t p = covered[i];
-          out.clear();
-          bounder.estimates(renderer, static_cast<int>(p % static_cast<std::uint32_t>(w)),
-                            static_cast<int>(p / static_cast<std::uint32_t>(w)), options.skip_homogeneous, *est, out);
-          for (const SegmentEstimate& e : out) chunks[c].push_back({p, e.key, e.error, e.cost});
-        }
-      });
     }
     const Clock::duration b0 = Clock::now() - t0;
     work += b0;
@@ -619,7 +610,9 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
           const std::uint32_t was = scene.fine_until(renderer.state(), x, y);
           if (until <= was) continue;
           list.push_back({p, until});
-          res.segments_refined += (until - was) / static_cast<std::uint32_t>(scene.factor(scene.pixel_level(renderer.state(), x, y)));
+          // The coarse segments it takes (not those refined out of order).
+          const auto f = static_cast<std::uint32_t>(scene.factor(scene.pixel_level(renderer.state(), x, y)));
+          for (std::uint32_t k = was; k < until; k += f) res.segments_refined += !scene.fine_at(renderer.state(), x, y, k);
         }
         const Clock::duration sel = Clock::now() - t0;
         t0 = Clock::now();
@@ -641,6 +634,26 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
         if (fb[p].largest > 0.0) selected.push_back(p);
       if (take(selected, 0.0)) return res;
     }
+    if (options.estimate_first) {
+      // The estimates (after the region of interest: its fronts are at the
+      // rays' ends, it has none).
+      t0 = Clock::now();
+      est.emplace(scene);
+      chunks.resize((covered.size() + 63) / 64);
+      tbb::parallel_for(std::size_t(0), chunks.size(), [&](std::size_t c) {
+        std::vector<SegmentEstimate> out;
+        for (std::size_t i = c * 64; i < std::min(covered.size(), c * 64 + 64); ++i) {
+          const std::uint32_t p = covered[i];
+          out.clear();
+          bounder.estimates(renderer, static_cast<int>(p % static_cast<std::uint32_t>(w)),
+                            static_cast<int>(p / static_cast<std::uint32_t>(w)), options.skip_homogeneous, *est, out);
+          for (const SegmentEstimate& e : out) chunks[c].push_back({p, e.key, e.error, e.cost});
+        }
+      });
+      const Clock::duration e0 = Clock::now() - t0;
+      work += e0;
+      res.estimate_s += seconds(e0);
+    }
     if (est) {
       // Single segments out of order, by estimated error per fine sample
       // (SegmentEstimator), largest first, in batches of about 1/batches
@@ -650,10 +663,10 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
       // the others the same bounds again), so the log's bound follows
       // without a walk.
       t0 = Clock::now();
-      // Buckets of half an octave of error per sample: an order as good as
-      // a sort for batches this size, in O(candidates) (at scale 4 there
-      // are millions).
-      constexpr int n_buckets = 96;
+      // Buckets of an octave of error per sample: an order as good as a
+      // sort for batches this size, in O(candidates) (at scale 4 there are
+      // millions).
+      constexpr int n_buckets = 48;
       // Candidates stay grouped by pixel, in pixel order (the walks made
       // them so); `order` lists them by bucket (a counting sort, stable).
       std::vector<Candidate> cand;
@@ -671,7 +684,7 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
       for (std::size_t i = 0; i < cand.size(); ++i) {
         int e = 0;
         std::frexp(double(cand[i].error) / cand[i].cost, &e);  // q in [2^(e-1), 2^e)
-        const int b = std::clamp(-2 * e, 0, n_buckets - 1);
+        const int b = std::clamp(-e, 0, n_buckets - 1);
         bucket_of[i] = static_cast<std::uint8_t>(b);
         ++first[static_cast<std::size_t>(b) + 1];
         total_cost += cand[i].cost;
@@ -692,8 +705,6 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
       work += e0;
       res.estimate_s += seconds(e0);
       const double batch_cost = total_cost / options.batches;
-      // The phase works from estimates: its points log no bound.
-      bound_now = std::numeric_limits<double>::quiet_NaN();
       std::vector<std::uint32_t> batch_cands;  // candidate indices
       std::vector<Renderer::SegmentRefinement> segs;
       std::vector<std::uint32_t> touched;
@@ -709,6 +720,9 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
         for (std::uint32_t k : batch_cands) {
           const Candidate& c = cand[k];
           const std::uint32_t lo = c.key / f_max * f_max;
+          // Candidates of one block of f_max keys (levels finer than the
+          // coarsest) are one request.
+          if (!segs.empty() && segs.back().pixel == c.pixel && segs.back().lo == lo) continue;
           segs.push_back({c.pixel, lo, lo + f_max});
           if (touched.empty() || touched.back() != c.pixel) touched.push_back(c.pixel);
         }
@@ -724,12 +738,12 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
         cost = 0.0;
         return point(false);
       };
-      // A pixel that comes up takes its candidates of the next `group`
-      // buckets too (an octave and a half): a refinement of one pixel has
-      // a cost of its own (its walk, its plane's pass), so fewer and larger
-      // ones (scale 1: 45,000 pixel refinements instead of 60,000, the
-      // same samples to each error level).
-      constexpr int group = 3;
+      // A pixel that comes up takes its candidates of the next bucket too
+      // (an octave lower): a refinement of one pixel has a cost of its own
+      // (its walk, its plane's pass), so fewer and larger ones (scale 1:
+      // 45,000 pixel refinements instead of 60,000, the same samples to
+      // each error level).
+      constexpr int group = 1;
       std::vector<std::uint8_t> taken(cand.size(), 0);
       for (std::uint32_t i : order) {
         if (taken[i]) continue;
@@ -743,10 +757,12 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
         if (cost >= batch_cost && flush()) return res;
       }
       if (flush()) return res;
-      // The bounds for the rounds below (every pixel has changed).
+      // The bounds for the rounds below (every pixel has changed), logged
+      // from here on.
       t0 = Clock::now();
       bound(covered);
       count_homogeneous();
+      bounds_logged = true;
       const Clock::duration b1 = Clock::now() - t0;
       work += b1;
       res.estimate_s += seconds(b1);

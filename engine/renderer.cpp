@@ -149,6 +149,13 @@ std::vector<std::uint32_t> Renderer::advance_segments(std::span<const SegmentRef
     if (q.lo % f_max != 0 || q.hi % f_max != 0 || q.lo >= q.hi)
       throw std::invalid_argument("refine: a segment span must be [lo, hi) with lo < hi, both multiples of " +
                                   std::to_string(f_max) + ", not [" + std::to_string(q.lo) + ", " + std::to_string(q.hi) + ")");
+    // Checked before anything changes: a refused list leaves the state as it was.
+    const std::uint32_t base = state_.fine_bits.empty() ? scene_.first_key(static_cast<int>(q.pixel % static_cast<std::uint32_t>(w)),
+                                                                           static_cast<int>(q.pixel / static_cast<std::uint32_t>(w)))
+                                                        : state_.fine_base[q.pixel];
+    if (q.hi > std::uint64_t(base) + std::uint64_t(64) * words * f_max)
+      throw std::invalid_argument("refine: key " + std::to_string(q.hi) + " lies past pixel " + std::to_string(q.pixel) +
+                                  "'s ray");
   }
   if (state_.fine_bits.empty() && !list.empty()) {
     state_.fine_words = words;
@@ -174,10 +181,6 @@ std::vector<std::uint32_t> Renderer::advance_segments(std::span<const SegmentRef
     const std::uint32_t base = state_.fine_base[q.pixel];
     const std::uint32_t front = state_.fine_until.empty() ? 0 : state_.fine_until[q.pixel];
     std::uint64_t* bits = state_.fine_bits.data() + q.pixel * static_cast<std::size_t>(words);
-    const std::uint64_t limit = std::uint64_t(base) + std::uint64_t(64) * words * f_max;
-    if (q.hi > limit)
-      throw std::invalid_argument("refine: key " + std::to_string(q.hi) + " lies past pixel " + std::to_string(q.pixel) +
-                                  "'s ray");
     for (std::uint32_t k = std::max({q.lo, base, front}); k < q.hi; k += f_max) {
       const std::uint32_t b = (k - base) / f_max;
       if (bits[b >> 6] >> (b & 63) & 1) continue;
@@ -250,7 +253,7 @@ void refined_segments(const Scene& scene, const SceneState& before, const Refine
     // Only refined segments (fine_bits) besides the pixel's own level: the
     // coarse segments are those of its level not at level 0.
     const auto f = static_cast<std::uint32_t>(scene.factor(scene.pixel_level(before, x, y)));
-    if (f <= static_cast<std::uint32_t>(fr)) return;
+    if (f <= static_cast<std::uint32_t>(fr) || r.key_lo >= hi) return;
     for (std::uint32_t j = std::max((r.key_lo + f - 1) / f * f, scene.fine_until(before, x, y)); j < hi; j += f)
       if (!scene.fine_at(before, x, y, j)) {
         if (!out.empty() && out.back().hi == j)

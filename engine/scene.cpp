@@ -414,6 +414,9 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   const std::size_t pix = static_cast<std::size_t>(y) * width() + x;
   const std::uint64_t* bits =
       state.fine_bits.empty() ? nullptr : state.fine_bits.data() + pix * static_cast<std::size_t>(state.fine_words);
+  // A pixel with none set walks as without them (its empty-space jumps
+  // need not stop at every block).
+  if (bits && std::all_of(bits, bits + state.fine_words, [](std::uint64_t v) { return v == 0; })) bits = nullptr;
   const std::uint32_t bits_base = bits ? state.fine_base[pix] : 0;
   while (j < hi) {
     const bool fine = j < fine_end || (bits && segment_bit(bits, state.fine_words, bits_base, j));

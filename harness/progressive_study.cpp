@@ -61,6 +61,9 @@ double least_cost(const std::vector<std::vector<Point>>& curves, double budget) 
   double lo = 0.0, hi = 1.0, e = 0.0, c = 0.0;
   run(lo, e, c);
   if (e > budget) return std::numeric_limits<double>::infinity();
+  // A multiplier large enough that the budget is no longer met (or the
+  // cheapest points are).
+  for (run(hi, e, c); e <= budget && hi < 1e30; run(hi, e, c)) hi *= 16.0;
   for (int it = 0; it < 80; ++it) {
     const double m = 0.5 * (lo + hi);
     run(m, e, c);
@@ -239,9 +242,15 @@ void write_progressive_study(const engine::Scene& scene, int top, const std::vec
       const Pixel& p = pixels[i];
       const engine::Ray ray = scene.camera().ray(p.x, p.y);
       double t = 1.0;
+      const double step = scene.step_world();
       for (const Seg& g : p.segs) {
+        // The segment's keys inside the ray's box, as the schedule takes them.
+        std::uint32_t i0 = g.key, i1 = g.key + f - 1;
+        while (i0 <= i1 && (double(i0) + 0.5) * step < ray.t0) ++i0;
+        while (i1 > i0 && (double(i1) + 0.5) * step >= ray.t1) --i1;
+        const bool in = i0 <= i1 && (double(i0) + 0.5) * step >= ray.t0 && (double(i1) + 0.5) * step < ray.t1;
         int visible = 0;
-        const glm::vec4 m = est.composite(ray.origin, ray.dir, scene.step_world(), g.key, g.key + f - 1, visible);
+        const glm::vec4 m = in ? est.composite(ray.origin, ray.dir, step, i0, i1, visible) : glm::vec4(0.0f);
         double d = 0.0;
         for (int c = 0; c < 4; ++c) d = std::max(d, std::abs(double(m[c]) - g.c[c]));
         e[i].push_back(t * d);

@@ -450,6 +450,8 @@ TEST(ProgressiveSegments, TheBoundIsNeverBelowTheMeasuredError) {
       po.batches = 6;
       po.schedule = engine::Schedule::segments;
       po.estimate_first = estimate_first;
+      // A region of interest first, with the estimates after it (ortho).
+      if (estimate_first && !persp) po.roi = engine::Region{2, 2, 9, 7, nullptr};
       engine::ProgressiveHooks hooks;
       int checked = 0;
       hooks.error = [&](const engine::Renderer& rr) {
@@ -682,7 +684,15 @@ TEST(ProgressiveSegments, RefineFrontsAndSegmentsRejectBadInput) {
   EXPECT_THROW(r->refine_fronts(odd, c), std::invalid_argument);
   using S = engine::Renderer::SegmentRefinement;
   const std::vector<S> s_off{{outside, 0, 4}}, s_odd{{0, 0, 3}}, s_empty{{0, 4, 4}}, s_past{{0, 0, 1u << 30}};
-  for (const auto* bad : {&s_off, &s_odd, &s_empty, &s_past}) EXPECT_THROW(r->refine_segments(*bad, c), std::invalid_argument);
+  // A good span before a bad one: refused whole, the state as it was.
+  const std::uint32_t first = sc->first_key(0, 0);
+  const std::vector<S> s_mixed{{0, first, first + 4}, {1, 0, 1u << 30}};
+  const engine::SceneState before = r->state();
+  const auto image = r->image();
+  for (const auto* bad : {&s_off, &s_odd, &s_empty, &s_past, &s_mixed})
+    EXPECT_THROW(r->refine_segments(*bad, c), std::invalid_argument);
+  EXPECT_EQ(r->state().fine_bits, before.fine_bits);
+  EXPECT_EQ(r->image(), image);
   EXPECT_EQ(r->validate(), "");
 }
 
