@@ -5,7 +5,6 @@
 #include <chrono>
 #include <cmath>
 #include <numeric>
-#include <optional>
 #include <stdexcept>
 
 #include <glm/common.hpp>
@@ -134,7 +133,21 @@ void reach(const octree::Octree& t, const std::vector<Leaf>& leaves, const Ray& 
   reach(t, leaves, ray, step, m, i1, nm, n1, r);
 }
 
+// What the bound proves homogeneous: both ranges one value, the same, under
+// one opacity and colour (the caller checks all f samples lie in the box).
+bool homogeneous_ranges(const Reach& rf, const Reach& rc) {
+  return !rf.unknown && !rc.unknown && rf.lo == rf.hi && rc.lo == rc.hi && rf.lo == rc.lo && rf.constant;
+}
+
 }  // namespace
+
+SegmentKeys keys_in_box(const Ray& ray, double step, std::uint32_t k, std::uint32_t f) {
+  std::uint32_t i0 = k, i1 = k + f - 1;
+  while (i0 <= i1 && (double(i0) + 0.5) * step < ray.t0) ++i0;
+  while (i1 > i0 && (double(i1) + 0.5) * step >= ray.t1) --i1;
+  const bool in = i0 <= i1 && (double(i0) + 0.5) * step >= ray.t0 && (double(i1) + 0.5) * step < ray.t1;
+  return {i0, i1, in ? i1 - i0 + 1 : 0};
+}
 
 FrontBounder::FrontBounder(const Scene& scene, int level)
     : scene_(scene),
@@ -288,11 +301,7 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, bool skip
       }
     }
     // The keys of the segment inside the ray's box, and what they read.
-    std::uint32_t i0 = k, i1 = k + f - 1;
-    while (i0 <= i1 && (double(i0) + 0.5) * step < ray.t0) ++i0;
-    while (i1 > i0 && (double(i1) + 0.5) * step >= ray.t1) --i1;
-    const std::uint32_t n_in =
-        i0 <= i1 && (double(i0) + 0.5) * step >= ray.t0 && (double(i1) + 0.5) * step < ray.t1 ? i1 - i0 + 1 : 0;
+    const auto [i0, i1, n_in] = keys_in_box(ray, step, k, f);
     Reach rf, rc;
     if (n_in > 0)
       reach(*fine, fine_, ray, step, i0, i1, fine->leaf_at(ray.origin + ray.dir * ((double(i0) + 0.5) * step)),
@@ -327,8 +336,7 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, bool skip
     const double da = std::max({0.0, af_hi - ac_lo, ac_hi - af_lo});
     double e = t * (dcol + da);
     double e_sel = e;
-    const bool homogeneous = skip_homogeneous && !edited && n_in == f && coarse_in && !rf.unknown && !rc.unknown &&
-                             rf.lo == rf.hi && rc.lo == rc.hi && rf.lo == rc.lo && rf.constant;
+    const bool homogeneous = skip_homogeneous && !edited && n_in == f && coarse_in && homogeneous_ranges(rf, rc);
     if (homogeneous) {
       // One value everywhere: the same class, colour and (no gradient)
       // shading; the fine samples composite to the coarse one up to the
@@ -380,11 +388,7 @@ void FrontBounder::estimates(const Renderer& renderer, int x, int y, bool skip_h
   const double first = std::max(0.0, std::floor(ray.t0 / step));
   for (std::uint32_t k = std::max(front, static_cast<std::uint32_t>(first) / f * f); double(k) * step < ray.t1 && t >= estimate_floor;
        k += f) {
-    std::uint32_t i0 = k, i1 = k + f - 1;
-    while (i0 <= i1 && (double(i0) + 0.5) * step < ray.t0) ++i0;
-    while (i1 > i0 && (double(i1) + 0.5) * step >= ray.t1) --i1;
-    const std::uint32_t n_in =
-        i0 <= i1 && (double(i0) + 0.5) * step >= ray.t0 && (double(i1) + 0.5) * step < ray.t1 ? i1 - i0 + 1 : 0;
+    const auto [i0, i1, n_in] = keys_in_box(ray, step, k, f);
     int visible = 0;
     const glm::dvec4 expect = n_in > 0 ? glm::dvec4(est.composite(ray.origin, ray.dir, step, i0, i1, visible)) : glm::dvec4(0.0);
     const double t_here = t;
@@ -408,14 +412,12 @@ void FrontBounder::estimates(const Renderer& renderer, int x, int y, bool skip_h
       // of a range settles most of them.
       const octree::NodeRef n0 = fine->leaf_at(ray.origin + ray.dir * ((double(i0) + 0.5) * step));
       const Leaf& l0 = fine_[leaf_index(df, n0)];
-      if (l0.unknown || l0.lo != l0.hi || !l0.constant) {
-        out.push_back({k, static_cast<float>(e), static_cast<float>(std::max(1, visible))});
-        continue;
+      if (!l0.unknown && l0.lo == l0.hi && l0.constant) {
+        Reach rf, rc;
+        reach(*fine, fine_, ray, step, i0, i1, n0, fine->leaf_at(ray.origin + ray.dir * ((double(i1) + 0.5) * step)), rf);
+        rc.add(coarse_[leaf_index(dc, coarse->leaf_at(ray.origin + ray.dir * tc))]);
+        if (homogeneous_ranges(rf, rc)) continue;
       }
-      Reach rf, rc;
-      reach(*fine, fine_, ray, step, i0, i1, n0, fine->leaf_at(ray.origin + ray.dir * ((double(i1) + 0.5) * step)), rf);
-      rc.add(coarse_[leaf_index(dc, coarse->leaf_at(ray.origin + ray.dir * tc))]);
-      if (!rf.unknown && !rc.unknown && rf.lo == rf.hi && rc.lo == rc.hi && rf.lo == rc.lo && rf.constant) continue;
     }
     out.push_back({k, static_cast<float>(e), static_cast<float>(std::max(1, visible))});
   }
@@ -561,15 +563,6 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
       for (std::uint32_t p : pixels) sum_sq += fb[p].bound * fb[p].bound;
       bound_now = std::sqrt(std::max(0.0, sum_sq) / double(n));
     };
-    // With estimate_first, the estimates of every pixel's coarse segments;
-    // the bounds come after the estimates' refinements (the region of
-    // interest's at once).
-    struct Candidate {
-      std::uint32_t pixel, key;
-      float error, cost;
-    };
-    std::vector<std::vector<Candidate>> chunks;
-    std::optional<SegmentEstimator> est;
     auto count_homogeneous = [&] {
       std::uint64_t homogeneous = 0;
       for (std::uint32_t p : covered) homogeneous += fb[p].homogeneous;
@@ -581,6 +574,8 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
         if (options.roi->contains(static_cast<int>(p % static_cast<std::uint32_t>(w)),
                                   static_cast<int>(p / static_cast<std::uint32_t>(w)), w))
           roi_pixels.push_back(p);
+    // With estimate_first, every pixel is bounded after the estimate phase
+    // (the region of interest's at once).
     if (!options.estimate_first) {
       bound(covered);
       count_homogeneous();
@@ -635,34 +630,31 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
       if (take(selected, 0.0)) return res;
     }
     if (options.estimate_first) {
-      // The estimates (after the region of interest: its fronts are at the
-      // rays' ends, it has none).
-      t0 = Clock::now();
-      est.emplace(scene);
-      chunks.resize((covered.size() + 63) / 64);
-      tbb::parallel_for(std::size_t(0), chunks.size(), [&](std::size_t c) {
-        std::vector<SegmentEstimate> out;
-        for (std::size_t i = c * 64; i < std::min(covered.size(), c * 64 + 64); ++i) {
-          const std::uint32_t p = covered[i];
-          out.clear();
-          bounder.estimates(renderer, static_cast<int>(p % static_cast<std::uint32_t>(w)),
-                            static_cast<int>(p / static_cast<std::uint32_t>(w)), options.skip_homogeneous, *est, out);
-          for (const SegmentEstimate& e : out) chunks[c].push_back({p, e.key, e.error, e.cost});
-        }
-      });
-      const Clock::duration e0 = Clock::now() - t0;
-      work += e0;
-      res.estimate_s += seconds(e0);
-    }
-    if (est) {
       // Single segments out of order, by estimated error per fine sample
       // (SegmentEstimator), largest first, in batches of about 1/batches
-      // of the estimated fine samples. Estimates are made once, before any
-      // of them is refined; what they leave, the bound's rounds below take.
-      // A refined segment's bound leaves its pixel's sum (the walk gives
-      // the others the same bounds again), so the log's bound follows
-      // without a walk.
+      // of the estimated fine samples. Estimates are made once, after the
+      // region of interest (its fronts are at the rays' ends: it has none)
+      // and before any of them is refined; what they leave, the bound's
+      // rounds below take. The phase's points log no bound.
       t0 = Clock::now();
+      struct Candidate {
+        std::uint32_t pixel, key;
+        float error, cost;
+      };
+      std::vector<std::vector<Candidate>> chunks((covered.size() + 63) / 64);
+      {
+        const SegmentEstimator est(scene);
+        tbb::parallel_for(std::size_t(0), chunks.size(), [&](std::size_t c) {
+          std::vector<SegmentEstimate> out;
+          for (std::size_t i = c * 64; i < std::min(covered.size(), c * 64 + 64); ++i) {
+            const std::uint32_t p = covered[i];
+            out.clear();
+            bounder.estimates(renderer, static_cast<int>(p % static_cast<std::uint32_t>(w)),
+                              static_cast<int>(p / static_cast<std::uint32_t>(w)), options.skip_homogeneous, est, out);
+            for (const SegmentEstimate& e : out) chunks[c].push_back({p, e.key, e.error, e.cost});
+          }
+        });
+      }
       // Buckets of an octave of error per sample: an order as good as a
       // sort for batches this size, in O(candidates) (at scale 4 there are
       // millions).

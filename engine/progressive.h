@@ -165,18 +165,17 @@ class SegmentEstimator {
   // Cells of `cell` voxels a side, rounded down to a power of two.
   // The means over one voxel in `stride`^3 of each cell.
   explicit SegmentEstimator(const Scene& scene, int cell = 4, int stride = 2);
-  // The cell of world point p, and its expected opacity-weighted colour
-  // (rgb) and opacity (a) of one level-0 sample.
-  std::size_t cell(const glm::dvec3& p) const {
+  // The expected opacity-weighted colour (rgb) and opacity (a) of one
+  // level-0 sample at world point p: its cell's means.
+  const glm::vec4& at(const glm::dvec3& p) const {
     std::size_t i = 0, m = 1;
     for (int a = 0; a < 3; ++a) {
       const double u = std::clamp(p[a] * inv_spacing_[a] - 0.5, 0.0, hi_[a]);
       i += static_cast<std::size_t>(static_cast<std::int64_t>(u) >> shift_) * m;
       m *= static_cast<std::size_t>(cells_[a]);
     }
-    return i;
+    return stats_[i];
   }
-  const glm::vec4& stat(std::size_t cell) const { return stats_[cell]; }
   // The composite of the level-0 samples at keys [i0, i1] of a ray
   // (origin o, direction d, step `step`): premultiplied rgb, alpha; and
   // how many of them fall in cells that hold something. Samples go in runs
@@ -225,8 +224,6 @@ class SegmentEstimator {
     }
     return sum;
   }
-  const glm::vec4& at(const glm::dvec3& p) const { return stats_[cell(p)]; }
-  std::size_t bytes() const { return stats_.size() * sizeof(glm::vec4); }
 
  private:
   int shift_;  // cells of 2^shift_ voxels a side
@@ -235,6 +232,14 @@ class SegmentEstimator {
   glm::dvec3 inv_spacing_;
   std::vector<glm::vec4> stats_;
 };
+// The keys of the coarse segment [k, k + f) whose sample positions lie
+// inside the ray's box: [i0, i1], n of them (0: none). What the bound, the
+// estimates and the study take of a segment at the volume's faces.
+struct SegmentKeys {
+  std::uint32_t i0, i1, n;
+};
+SegmentKeys keys_in_box(const Ray& ray, double step, std::uint32_t k, std::uint32_t f);
+
 struct SegmentEstimate {
   std::uint32_t key;  // the segment's first key
   float error;        // estimated change of the pixel if it is refined

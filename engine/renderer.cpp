@@ -229,32 +229,22 @@ void refined_segments(const Scene& scene, const SceneState& before, const Refine
   const std::uint32_t f_max = static_cast<std::uint32_t>(scene.factor(scene.levels() - 1));
   const std::uint32_t hi = std::min(r.key_hi, end);
   const int fr = scene.factor(r.level);
-  // A pixel no earlier refinement covers has one level along its ray: one
-  // span, from the first segment at or past key_lo to the one holding hi - 1.
-  const bool own_bits =
-      !before.fine_bits.empty() &&
-      std::any_of(before.fine_bits.begin() + static_cast<std::ptrdiff_t>((static_cast<std::size_t>(y) * scene.width() + x) *
-                                                                         static_cast<std::size_t>(before.fine_words)),
-                  before.fine_bits.begin() + static_cast<std::ptrdiff_t>((static_cast<std::size_t>(y) * scene.width() + x + 1) *
-                                                                         static_cast<std::size_t>(before.fine_words)),
-                  [](std::uint64_t v) { return v != 0; });
-  if (!own_bits && std::none_of(before.refinements.begin(), before.refinements.end(),
-                                [&](const Refinement& e) { return e.region.contains(x, y, scene.width()); })) {
-    const auto f = static_cast<std::uint32_t>(scene.factor(scene.pixel_level(before, x, y)));
-    if (f <= static_cast<std::uint32_t>(fr) || r.key_lo >= hi) return;
-    // Keys below the fine front are at level 0 already (a multiple of f).
-    const std::uint32_t lo = std::max((r.key_lo + f - 1) / f * f, scene.fine_until(before, x, y));
-    const std::uint64_t end_key = (std::uint64_t(hi) + f - 1) / f * f;
-    if (lo < hi) out.push_back({lo, static_cast<std::uint32_t>(end_key)});
-    return;
-  }
-  if (!std::any_of(before.refinements.begin(), before.refinements.end(),
+  // A pixel no earlier refinement covers has its own level along its ray,
+  // level 0 in front of its front and in the segments refined out of order
+  // (fine_bits): the coarse segments are its level's others, from the first
+  // at or past key_lo to the one holding hi - 1, adjacent ones merged.
+  if (std::none_of(before.refinements.begin(), before.refinements.end(),
                    [&](const Refinement& e) { return e.region.contains(x, y, scene.width()); })) {
-    // Only refined segments (fine_bits) besides the pixel's own level: the
-    // coarse segments are those of its level not at level 0.
     const auto f = static_cast<std::uint32_t>(scene.factor(scene.pixel_level(before, x, y)));
     if (f <= static_cast<std::uint32_t>(fr) || r.key_lo >= hi) return;
-    for (std::uint32_t j = std::max((r.key_lo + f - 1) / f * f, scene.fine_until(before, x, y)); j < hi; j += f)
+    const std::uint32_t lo = std::max((r.key_lo + f - 1) / f * f, scene.fine_until(before, x, y));
+    if (!scene.fine_bits(before, x, y)) {
+      // No segment refined out of order: one span (O(1), as a Table I
+      // refinement at scale 4 takes it for 100,000 pixels).
+      if (lo < hi) out.push_back({lo, static_cast<std::uint32_t>((std::uint64_t(hi) + f - 1) / f * f)});
+      return;
+    }
+    for (std::uint32_t j = lo; j < hi; j += f)
       if (!scene.fine_at(before, x, y, j)) {
         if (!out.empty() && out.back().hi == j)
           out.back().hi = j + f;

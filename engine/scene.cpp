@@ -411,13 +411,10 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   // Keys below fine_end sample level 0; it is a multiple of every factor.
   const std::uint32_t fine_end = fine_until(state, x, y);
   // Segments behind it that the schedule refined (SceneState::fine_bits).
-  const std::size_t pix = static_cast<std::size_t>(y) * width() + x;
-  const std::uint64_t* bits =
-      state.fine_bits.empty() ? nullptr : state.fine_bits.data() + pix * static_cast<std::size_t>(state.fine_words);
   // A pixel with none set walks as without them (its empty-space jumps
   // need not stop at every block).
-  if (bits && std::all_of(bits, bits + state.fine_words, [](std::uint64_t v) { return v == 0; })) bits = nullptr;
-  const std::uint32_t bits_base = bits ? state.fine_base[pix] : 0;
+  const std::uint64_t* bits = fine_bits(state, x, y);
+  const std::uint32_t bits_base = bits ? state.fine_base[static_cast<std::size_t>(y) * width() + x] : 0;
   while (j < hi) {
     const bool fine = j < fine_end || (bits && segment_bit(bits, state.fine_words, bits_base, j));
     const Segment seg{j, fine ? 0 : refined ? level_at(mine, own_level, j) : own_level};

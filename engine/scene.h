@@ -212,6 +212,13 @@ class Scene {
     return segment_bit(state.fine_bits.data() + p * static_cast<std::size_t>(state.fine_words), state.fine_words,
                        state.fine_base[p], j);
   }
+  // Pixel (x, y)'s words of refined-segment bits when any is set, else null.
+  const std::uint64_t* fine_bits(const SceneState& state, int x, int y) const {
+    if (state.fine_bits.empty()) return nullptr;
+    const std::uint64_t* b =
+        state.fine_bits.data() + (static_cast<std::size_t>(y) * width() + x) * static_cast<std::size_t>(state.fine_words);
+    return std::any_of(b, b + state.fine_words, [](std::uint64_t v) { return v != 0; }) ? b : nullptr;
+  }
   // The first key of the coarsest level's segment holding pixel (x, y)'s
   // first sample; 0 for a ray that misses the volume.
   std::uint32_t first_key(int x, int y) const;

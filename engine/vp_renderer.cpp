@@ -121,13 +121,7 @@ class VpRenderer final : public Renderer {
 
   void refine_segments(std::span<const SegmentRefinement> list, Counters& counters) override {
     if (ends_.empty()) throw std::logic_error("renderer: edit or refine before render");
-    refine_listed_segments(list, counters, [&](int x, int y, const SceneState& before, std::span<const KeySpan> spans,
-                                               Counters& c) {
-      thread_local std::vector<KeySpan> runs;
-      note_dropped(plane_->drop_behind_full(x, y), ends_[index(x, y)]);
-      refined_spans(scene_, before, spans, x, y, ends_[index(x, y)].next, runs);
-      refine_runs(x, y, before, runs, c);
-    });
+    refine_listed_segments(list, counters, [&](auto&&... a) { refine_spans(a...); });
   }
 
   double transmittance_before(int x, int y, std::uint32_t key) const override {
@@ -211,6 +205,13 @@ class VpRenderer final : public Renderer {
     // net goes first (and comes back, refined, if cells reopen).
     note_dropped(plane_->drop_behind_full(x, y), ends_[index(x, y)]);
     refined_segments(scene_, before, r, x, y, ends_[index(x, y)].next, runs);
+    refine_runs(x, y, before, runs, c);
+  }
+  // The same for spans of keys to level 0 (refine_segments).
+  void refine_spans(int x, int y, const SceneState& before, std::span<const KeySpan> spans, Counters& c) {
+    thread_local std::vector<KeySpan> runs;
+    note_dropped(plane_->drop_behind_full(x, y), ends_[index(x, y)]);
+    refined_spans(scene_, before, spans, x, y, ends_[index(x, y)].next, runs);
     refine_runs(x, y, before, runs, c);
   }
   // Replaces the coarse samples of `runs` (segments coarse under `before`)

@@ -245,12 +245,9 @@ void write_progressive_study(const engine::Scene& scene, int top, const std::vec
       const double step = scene.step_world();
       for (const Seg& g : p.segs) {
         // The segment's keys inside the ray's box, as the schedule takes them.
-        std::uint32_t i0 = g.key, i1 = g.key + f - 1;
-        while (i0 <= i1 && (double(i0) + 0.5) * step < ray.t0) ++i0;
-        while (i1 > i0 && (double(i1) + 0.5) * step >= ray.t1) --i1;
-        const bool in = i0 <= i1 && (double(i0) + 0.5) * step >= ray.t0 && (double(i1) + 0.5) * step < ray.t1;
+        const engine::SegmentKeys in = engine::keys_in_box(ray, step, g.key, f);
         int visible = 0;
-        const glm::vec4 m = in ? est.composite(ray.origin, ray.dir, step, i0, i1, visible) : glm::vec4(0.0f);
+        const glm::vec4 m = in.n ? est.composite(ray.origin, ray.dir, step, in.i0, in.i1, visible) : glm::vec4(0.0f);
         double d = 0.0;
         for (int c = 0; c < 4; ++c) d = std::max(d, std::abs(double(m[c]) - g.c[c]));
         e[i].push_back(t * d);
