@@ -385,17 +385,38 @@ void FrontBounder::estimates(const Renderer& renderer, int x, int y, bool skip_h
   thread_local std::vector<Renderer::Contribution> cs;
   if (!renderer.contributions(x, y, cs)) cs.clear();
   std::size_t ci = 0;
+  const SegmentEstimator::RayCells cells = est.ray_cells(ray.origin, ray.dir, step);
+  // Empty space: where the level-0 octree is transparent the cells hold
+  // nothing, and a segment there without a stored sample has nothing to
+  // change; the walk jumps to the next visible span or stored sample.
+  octree::Octree::RayCursor cur(*fine, ray.origin, ray.dir);
+  octree::Octree::RayCursor::Span sf{-1.0, -1.0};
   const double first = std::max(0.0, std::floor(ray.t0 / step));
   for (std::uint32_t k = std::max(front, static_cast<std::uint32_t>(first) / f * f); double(k) * step < ray.t1 && t >= estimate_floor;
        k += f) {
+    while (ci < cs.size() && cs[ci].key < k) ++ci;
+    {
+      const double first_t = std::max(ray.t0, (double(k) + 0.5) * step);
+      const double last_t = (double(k + f) - 0.5) * step;
+      if (first_t >= sf.b) sf = cur.next(first_t, last_t);
+      if (sf.a > last_t && (ci == cs.size() || cs[ci].key >= k + f)) {
+        std::uint32_t to = ci < cs.size() ? cs[ci].key / f * f : UINT32_MAX;
+        if (std::isfinite(sf.a) && sf.a < ray.t1)
+          to = std::min(to, static_cast<std::uint32_t>(std::min(std::floor(sf.a / step), double(UINT32_MAX - f))) / f * f);
+        if (to == UINT32_MAX) break;  // nothing visible nor stored behind
+        if (to > k) {
+          k = to - f;  // the loop's increment lands on it
+          continue;
+        }
+      }
+    }
     const auto [i0, i1, n_in] = keys_in_box(ray, step, k, f);
     int visible = 0;
-    const glm::dvec4 expect = n_in > 0 ? glm::dvec4(est.composite(ray.origin, ray.dir, step, i0, i1, visible)) : glm::dvec4(0.0);
+    const glm::dvec4 expect = n_in > 0 ? glm::dvec4(est.composite(cells, i0, i1, visible)) : glm::dvec4(0.0);
     const double t_here = t;
     t *= 1.0 - expect.a;
     if (bits && scene.fine_at(st, x, y, k)) continue;  // already at level 0
     // Against the stored coarse sample (none: transparent there).
-    while (ci < cs.size() && cs[ci].key < k) ++ci;
     glm::dvec4 stored(0.0);
     if (ci < cs.size() && cs[ci].key == k) {
       const double a = cs[ci].opacity;

@@ -58,12 +58,13 @@ struct ProgressiveOptions {
   bool skip_homogeneous = true;
   // segments: before the bound's rounds, refine single segments out of
   // order by their estimated error per fine sample (SegmentEstimator),
-  // largest first. Fewer samples to each error level (scale 1: 0.95 of a
-  // level-0 render to rmse 0.01 against 1.22), but the estimates of every
-  // segment come first (1.7 s at scale 4) and single segments cost more a
-  // sample to refine than fronts, so it comes later in time: off unless
-  // asked for (results/progressive/README.md).
-  bool estimate_first = false;
+  // largest first: fewer samples to each error level than the rounds alone
+  // (scale 1: 0.95 of a level-0 render to rmse 0.01 against 1.22) and, since
+  // the estimates' walk jumps empty space and divides once per ray, sooner
+  // at the larger error levels (results/progressive/README.md). Its points
+  // log no bound until the phase ends; false: the bound's rounds from the
+  // start, a bound with every point.
+  bool estimate_first = true;
 };
 
 struct AnytimePoint {
@@ -176,38 +177,48 @@ class SegmentEstimator {
     }
     return stats_[i];
   }
-  // The composite of the level-0 samples at keys [i0, i1] of a ray
-  // (origin o, direction d, step `step`): premultiplied rgb, alpha; and
-  // how many of them fall in cells that hold something. Samples go in runs
-  // that share a cell (along each axis the cell index is monotone, and the
-  // run ends at the nearest cell face), each run composited at once.
-  glm::vec4 composite(const glm::dvec3& o, const glm::dvec3& d, double step, std::uint32_t i0, std::uint32_t i1,
-                      int& visible) const {
+  // A ray's place in the cells, made once per ray (origin o, direction d,
+  // step `step`): sample key i lies at cell coordinates u0 + i du, and the
+  // division by du is made here, not per run.
+  struct RayCells {
+    double u0[3], du[3], inv[3];  // inv: 1 / du, 0 where the ray keeps its cell along the axis
+  };
+  RayCells ray_cells(const glm::dvec3& o, const glm::dvec3& d, double step) const {
+    RayCells r{};
+    for (int a = 0; a < 3; ++a) {
+      r.u0[a] = (o[a] + d[a] * (0.5 * step)) * inv_spacing_[a] - 0.5;
+      r.du[a] = d[a] * step * inv_spacing_[a];
+      r.inv[a] = std::abs(r.du[a]) > 1e-12 ? 1.0 / r.du[a] : 0.0;
+    }
+    return r;
+  }
+  // The composite of the level-0 samples at keys [i0, i1] of a ray:
+  // premultiplied rgb, alpha; and how many of them fall in cells that hold
+  // something. Samples go in runs that share a cell (along each axis the
+  // cell index is monotone, and the run ends at the nearest cell face),
+  // each run composited at once.
+  glm::vec4 composite(const RayCells& r, std::uint32_t i0, std::uint32_t i1, int& visible) const {
     glm::vec4 sum(0.0f);
     visible = 0;
     if (i1 < i0) return sum;
-    double u[3], du[3];
-    for (int a = 0; a < 3; ++a) {
-      u[a] = (o[a] + d[a] * ((double(i0) + 0.5) * step)) * inv_spacing_[a] - 0.5;
-      du[a] = d[a] * step * inv_spacing_[a];
-    }
     const double side = double(std::int64_t(1) << shift_);
     float te = 1.0f;
     for (std::uint32_t i = i0; i <= i1;) {
       std::size_t c = 0, mul = 1;
       std::uint32_t run = i1 - i + 1;
       for (int a = 0; a < 3; ++a) {
-        const double ua = std::clamp(u[a], 0.0, hi_[a]);
-        const std::int64_t ca = static_cast<std::int64_t>(ua) >> shift_;
+        const double u = r.u0[a] + r.du[a] * double(i);
+        const std::int64_t ca = static_cast<std::int64_t>(std::clamp(u, 0.0, hi_[a])) >> shift_;
         c += static_cast<std::size_t>(ca) * mul;
         mul *= static_cast<std::size_t>(cells_[a]);
         // Samples left in this cell along axis a (the clamped faces hold
-        // the outermost cells: no face there).
+        // the outermost cells: no face there; a sample on a face belongs
+        // to the cell above it, as at() says).
         double left = double(run);
-        if (du[a] > 1e-12 && u[a] < hi_[a])
-          left = std::floor((double(ca + 1) * side - u[a]) / du[a]) + 1.0;
-        else if (du[a] < -1e-12 && u[a] > 0.0)
-          left = std::floor((u[a] - double(ca) * side) / -du[a]) + 1.0;
+        if (r.inv[a] > 0.0 && u < hi_[a])
+          left = std::ceil((double(ca + 1) * side - u) * r.inv[a]);
+        else if (r.inv[a] < 0.0 && u > 0.0)
+          left = std::floor((double(ca) * side - u) * r.inv[a]) + 1.0;
         if (left < double(run)) run = static_cast<std::uint32_t>(std::max(1.0, left));
       }
       const glm::vec4& m = stats_[c];
@@ -219,10 +230,13 @@ class SegmentEstimator {
         sum += te * series * m;
         te *= keep;
       }
-      for (int a = 0; a < 3; ++a) u[a] += double(run) * du[a];
       i += run;
     }
     return sum;
+  }
+  glm::vec4 composite(const glm::dvec3& o, const glm::dvec3& d, double step, std::uint32_t i0, std::uint32_t i1,
+                      int& visible) const {
+    return composite(ray_cells(o, d, step), i0, i1, visible);
   }
 
  private:

@@ -415,6 +415,7 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   // need not stop at every block).
   const std::uint64_t* bits = fine_bits(state, x, y);
   const std::uint32_t bits_base = bits ? state.fine_base[static_cast<std::size_t>(y) * width() + x] : 0;
+  const bool short_walk = hi <= j + 2 * static_cast<std::uint32_t>(f_max);
   while (j < hi) {
     const bool fine = j < fine_end || (bits && segment_bit(bits, state.fine_words, bits_base, j));
     const Segment seg{j, fine ? 0 : refined ? level_at(mine, own_level, j) : own_level};
@@ -430,7 +431,18 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     }
     const Level& lv = levels_[static_cast<std::size_t>(seg.level)];
     const glm::dvec3 p = ray.origin + ray.dir * t;
-    if (lv.tree) {
+    if (lv.tree && short_walk) {
+      // A short walk (one block of a refined segment) asks each sample's
+      // leaf: the same samples as the cursor skips (those in transparent
+      // leaves), without its descent from the root and its face crossings,
+      // which cost a third of a single segment's refinement.
+      if (lv.tree->transparent(lv.tree->leaf_at(p))) {
+        ++counters.skipped;
+        if (keep == Keep::all) zero(j);
+        j += static_cast<std::uint32_t>(f);
+        continue;
+      }
+    } else if (lv.tree) {
       // Empty-space skipping: one cursor per level, asked again only when
       // the walk passes the end of the span it last returned.
       const auto l = static_cast<std::size_t>(seg.level);

@@ -134,10 +134,10 @@ int cmd_progressive(Args& args) {
         "bound says the image needs it (octree value ranges through the transfer function and the\n"
         "transmittance left behind the front), in rounds of a falling threshold, leaving coarse\n"
         "what the bound proves homogeneous; the rmse bound is logged with each point.\n"
-        "--segment-order estimate: first refine single coarse segments out of order by their\n"
-        "estimated error per fine sample (the expected composite of their fine samples from the\n"
-        "volume's cell means against the stored coarse sample), largest first, then the rounds\n"
-        "(fewer samples, more time; those points log no bound). --schedule pixels: passes that\n"
+        "--segment-order estimate (default): first refine single coarse segments out of order by\n"
+        "their estimated error per fine sample (the expected composite of their fine samples from\n"
+        "the volume's cell means against the stored coarse sample), largest first, then the rounds\n"
+        "(those points log no bound); bound: the rounds alone. --schedule pixels: passes that\n"
         "take every pixel one level finer, the region of interest first, then by an error\n"
         "estimate (octree value range times the share of the pixel each sample holds). vp refines\n"
         "through the virtual plane's refinement operator, sb and sb-array by inserting nodes.\n"
@@ -165,7 +165,7 @@ int cmd_progressive(Args& args) {
   const int batches = static_cast<int>(args.get_int("batches", 16, 1, 4096));
   const std::string schedule = args.get_or("schedule", "segments");
   const bool coarse_leaves = !args.flag("same-leaves");
-  const std::string order = args.get_or("segment-order", "bound");
+  const std::string order = args.get_or("segment-order", "estimate");
   if (order != "estimate" && order != "bound")
     throw datasets::InputError(args.command(), "--segment-order must be estimate or bound, not '" + order + "'");
   if (schedule != "pixels" && schedule != "segments")

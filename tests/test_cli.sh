@@ -635,16 +635,17 @@ ok "progressive budget" progressive sloth.vdb --levels 2 --budget-s 1e-6 --no-im
   fail "progressive budget: $(cat pg2/anytime.md 2>/dev/null | tail -3)"
 ok "progressive target" progressive sloth.vdb --levels 2 --target-rmse 0.1 --no-images --out pg2 2>/dev/null &&
   grep -q '| target |' pg2/anytime.md && passed=$((passed + 1)) || fail "progressive target: $(tail -3 pg2/anytime.md)"
-# The segment schedule: vp and sb end at level 0 within their rounding, and
-# every point's error bound is at least its measured rmse.
-ok "progressive segments" progressive sloth.vdb --method vp,sb --levels 2 --schedule segments --no-images --out pg3 2>/dev/null &&
+# The segment schedule in the bound order: vp and sb end at level 0 within
+# their rounding, and every point's error bound is at least its measured rmse.
+ok "progressive segments" progressive sloth.vdb --method vp,sb --levels 2 --schedule segments --segment-order bound --no-images --out pg3 2>/dev/null &&
   grep -q 'schedule segments' pg3/anytime.md &&
   awk -F, '!/^#/ && $1 != "method" { n++; if ($3 > 0 && ($11 == "" || $11 + 0 < $6 + 0)) bad++; last[$1] = $6; lvl[$1] = $7 } END {
     exit !(n >= 4 && bad == 0 && lvl["vp"] == 0 && lvl["sb"] == 0 && last["vp"] < 0.01 && last["sb"] <= 0.5 / 255) }' pg3/anytime.csv &&
   passed=$((passed + 1)) || fail "progressive segments: $(tail -4 pg3/anytime.csv)"
 bad "progressive schedule" "--schedule must be pixels or segments" progressive sloth.vdb --schedule levels --out pg3
-# Estimates first: the same end, and the points after the estimate phase
-# carry a bound at least their rmse (the phase's own log none).
+# Estimates first (the default, asked for by name): the same end, and the
+# points after the estimate phase carry a bound at least their rmse (the
+# phase's own log none).
 ok "progressive segment order estimate" progressive sloth.vdb --method vp,sb --levels 2 --segment-order estimate --no-images --out pg4 2>/dev/null &&
   grep -q 'schedule segments (estimate order)' pg4/anytime.md &&
   awk -F, '!/^#/ && $1 != "method" { n++; if ($11 == "") nob++; else if ($11 + 0 < $6 + 0) bad++; last[$1] = $6; lvl[$1] = $7 } END {

@@ -671,6 +671,56 @@ TEST(ProgressiveSegments, EstimatorCellMeansByHand) {
   }
 }
 
+// The estimator's composite of a key range, which walks the cells in runs
+// from one division per axis per ray, against the per-sample composite of
+// at() at each key's position: the same within float rounding, and the
+// same count of samples in cells that hold something, for rays along the
+// grid (their samples sit on cell faces) and perspective rays, ranges
+// within one cell, across cells and past the volume's faces.
+TEST(ProgressiveSegments, EstimatorCompositeEqualsItsCellsSampleBySample) {
+  auto v = shells(57, {22, 18, 30});
+  for (int persp = 0; persp < 2; ++persp) {
+    SCOPED_TRACE(persp ? "perspective" : "ortho");
+    const auto cam = persp ? engine::Camera::perspective(v->dims(), v->spacing(), glm::dvec3(24, 12, -20),
+                                                         glm::dvec3(10, 9, 15), glm::dvec3(0, 1, 0), 35.0, 20, 18)
+                           : engine::Camera::ortho_z(v->dims(), v->spacing());
+    auto sc = pyramid_scene(v, cam, {}, 2);
+    const engine::SegmentEstimator est(*sc, 4, 1);
+    const double step = sc->step_world();
+    std::mt19937 rng(11u + static_cast<unsigned>(persp));
+    int checked = 0, visible_total = 0;
+    for (int y = 0; y < sc->height(); ++y)
+      for (int x = 0; x < sc->width(); ++x) {
+        const engine::Ray ray = sc->camera().ray(x, y);
+        if (!ray.hits()) continue;
+        const auto cells = est.ray_cells(ray.origin, ray.dir, step);
+        const auto last = static_cast<std::uint32_t>(std::ceil(ray.t1 / step)) + 4;
+        for (int trial = 0; trial < 3; ++trial) {
+          const std::uint32_t i0 = std::uniform_int_distribution<std::uint32_t>(0, last)(rng);
+          const std::uint32_t i1 = i0 + std::uniform_int_distribution<std::uint32_t>(0, 17)(rng);
+          int visible = -1;
+          const glm::vec4 got = est.composite(cells, i0, i1, visible);
+          glm::vec4 want(0.0f);
+          float te = 1.0f;
+          int want_visible = 0;
+          for (std::uint32_t i = i0; i <= i1; ++i) {
+            const glm::vec4& m = est.at(ray.origin + ray.dir * ((double(i) + 0.5) * step));
+            if (!(m.a > 0.0f)) continue;
+            ++want_visible;
+            want += te * m;
+            te *= 1.0f - m.a;
+          }
+          ASSERT_EQ(visible, want_visible) << x << "," << y << " keys " << i0 << ".." << i1;
+          for (int c = 0; c < 4; ++c) ASSERT_NEAR(got[c], want[c], 2e-5f) << x << "," << y << " channel " << c;
+          ++checked;
+          visible_total += visible;
+        }
+      }
+    EXPECT_GT(checked, 500);
+    EXPECT_GT(visible_total, 1000);  // the ranges met matter
+  }
+}
+
 TEST(ProgressiveSegments, RefineFrontsAndSegmentsRejectBadInput) {
   auto v = shells(54);
   auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), {}, 2);

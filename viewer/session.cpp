@@ -157,6 +157,9 @@ void Session::start(const Settings& requested) {
   worker_ = std::thread([this, r, top] {
     engine::ProgressiveOptions o;
     o.schedule = engine::Schedule::segments;
+    // The bound's rounds from the start: the progress bar reads the bound,
+    // which the estimate order logs only after its phase.
+    o.estimate_first = false;
     engine::ProgressiveHooks h;
     h.stop = [this] { return stop_.load(); };
     double first_bound = -1.0;
