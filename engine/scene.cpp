@@ -434,8 +434,8 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     if (lv.tree && short_walk) {
       // A short walk (one block of a refined segment) asks each sample's
       // leaf: the same samples as the cursor skips (those in transparent
-      // leaves), without its descent from the root and its face crossings,
-      // which cost a third of a single segment's refinement.
+      // leaves), without a cursor's descent from the root and its leaf
+      // face crossings for a walk of a few samples.
       if (lv.tree->transparent(lv.tree->leaf_at(p))) {
         ++counters.skipped;
         if (keep == Keep::all) zero(j);
