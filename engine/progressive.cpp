@@ -2,6 +2,7 @@
 
 #include <algorithm>
 #include <array>
+#include <bit>
 #include <chrono>
 #include <cmath>
 #include <numeric>
@@ -719,15 +720,23 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
       res.estimate_s += seconds(e0);
       const double batch_cost = total_cost / options.batches;
       std::vector<std::uint32_t> batch_cands;  // candidate indices
+      std::vector<std::uint64_t> in_batch((cand.size() + 63) / 64, 0);
       std::vector<Renderer::SegmentRefinement> segs;
       std::vector<std::uint32_t> touched;
       double cost = 0.0;
       auto flush = [&]() {
         if (batch_cands.empty()) return false;
         t0 = Clock::now();
-        // Candidates lie in pixel order, a pixel's in key order: sorted
-        // indices give refine_segments its list in order.
-        std::sort(batch_cands.begin(), batch_cands.end());
+        // Candidates lie in pixel order, a pixel's in key order: their
+        // indices in order give refine_segments its list in order, read
+        // off a bitmap of the candidates (a sort of the batch's 200,000
+        // indices took a core for 10 ms a batch at scale 4).
+        for (std::uint32_t k : batch_cands) in_batch[k >> 6] |= std::uint64_t(1) << (k & 63);
+        batch_cands.clear();
+        for (std::size_t wd = 0; wd < in_batch.size(); ++wd)
+          for (std::uint64_t word = in_batch[wd]; word; word &= word - 1)
+            batch_cands.push_back(static_cast<std::uint32_t>(wd * 64 + static_cast<std::size_t>(std::countr_zero(word))));
+        std::fill(in_batch.begin(), in_batch.end(), std::uint64_t(0));
         segs.clear();
         touched.clear();
         for (std::uint32_t k : batch_cands) {

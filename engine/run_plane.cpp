@@ -779,11 +779,17 @@ class RunPlane final : public VirtualPlane::Impl {
     }
     const std::size_t new_size = static_cast<std::size_t>(static_cast<std::ptrdiff_t>(size) + grow);
     const auto put = [&](SampleRecord* dst, const Splice& op) {
+      // The class mask in a local: the records written may alias the
+      // block's header as far as the compiler knows (a store and a load of
+      // it per record otherwise).
+      std::uint64_t classes = 0;
       for (std::size_t i = 0; i < op.samples.size(); ++i) {
-        dst[i] = record(op.samples[i]);
-        dst[i].slot = fresh;
-        bp->classes |= class_bit(dst[i].class_id);
+        SampleRecord q = record(op.samples[i]);
+        q.slot = fresh;
+        classes |= class_bit(q.class_id);
+        dst[i] = q;
       }
+      bp->classes |= classes;
     };
     Block* src = bp;
     // Records move; prefix products behind the first splice are recomputed.

@@ -416,6 +416,17 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   const std::uint64_t* bits = fine_bits(state, x, y);
   const std::uint32_t bits_base = bits ? state.fine_base[static_cast<std::size_t>(y) * width() + x] : 0;
   const bool short_walk = hi <= j + 2 * static_cast<std::uint32_t>(f_max);
+  // A short walk whose first and last level-0 sample positions share a
+  // leaf has all its level-0 samples in that leaf (a leaf is a box, each
+  // axis's leaf index is monotone along the ray): one look for all of them
+  // (-1: none, the samples ask one by one).
+  int short_transparent = -1;
+  if (short_walk && levels_[0].tree && j < hi) {
+    const octree::Octree& fine_tree = *levels_[0].tree;
+    const octree::NodeRef a = fine_tree.leaf_at(ray.origin + ray.dir * ((double(j) + 0.5) * step_world_));
+    const octree::NodeRef b = fine_tree.leaf_at(ray.origin + ray.dir * ((double(hi - 1) + 0.5) * step_world_));
+    if (a.x == b.x && a.y == b.y && a.z == b.z) short_transparent = fine_tree.transparent(a) ? 1 : 0;
+  }
   while (j < hi) {
     const bool fine = j < fine_end || (bits && segment_bit(bits, state.fine_words, bits_base, j));
     const Segment seg{j, fine ? 0 : refined ? level_at(mine, own_level, j) : own_level};
@@ -436,7 +447,7 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
       // leaf: the same samples as the cursor skips (those in transparent
       // leaves), without a cursor's descent from the root and its leaf
       // face crossings for a walk of a few samples.
-      if (lv.tree->transparent(lv.tree->leaf_at(p))) {
+      if (seg.level == 0 && short_transparent >= 0 ? short_transparent == 1 : lv.tree->transparent(lv.tree->leaf_at(p))) {
         ++counters.skipped;
         if (keep == Keep::all) zero(j);
         j += static_cast<std::uint32_t>(f);
