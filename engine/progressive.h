@@ -213,13 +213,20 @@ class SegmentEstimator {
         mul *= static_cast<std::size_t>(cells_[a]);
         // Samples left in this cell along axis a (the clamped faces hold
         // the outermost cells: no face there; a sample on a face belongs
-        // to the cell above it, as at() says).
-        double left = double(run);
-        if (r.inv[a] > 0.0 && u < hi_[a])
-          left = std::ceil((double(ca + 1) * side - u) * r.inv[a]);
-        else if (r.inv[a] < 0.0 && u > 0.0)
-          left = std::floor((double(ca) * side - u) * r.inv[a]) + 1.0;
-        if (left < double(run)) run = static_cast<std::uint32_t>(std::max(1.0, left));
+        // to the cell above it, as at() says): v >= 0 steps to the face,
+        // rounded up going up, down plus one going down, by truncation
+        // (std::ceil and std::floor are calls without SSE4.1: the ceil was
+        // a quarter of the walk's own time).
+        if (r.inv[a] > 0.0 && u < hi_[a]) {
+          const double v = (double(ca + 1) * side - u) * r.inv[a];
+          if (v < double(run)) {
+            const auto n = static_cast<std::uint32_t>(v);
+            run = std::max(1u, n + (double(n) < v ? 1u : 0u));
+          }
+        } else if (r.inv[a] < 0.0 && u > 0.0) {
+          const double v = (double(ca) * side - u) * r.inv[a];
+          if (v + 1.0 < double(run)) run = static_cast<std::uint32_t>(v) + 1u;
+        }
       }
       const glm::vec4& m = stats_[c];
       if (m.a > 0.0f) {
