@@ -388,15 +388,17 @@ void FrontBounder::estimates(const Renderer& renderer, int x, int y, bool skip_h
   std::size_t ci = 0;
   const SegmentEstimator::RayCells cells = est.ray_cells(ray.origin, ray.dir, step);
   // Empty space: where the level-0 octree is transparent the cells hold
-  // nothing, and a segment there without a stored sample has nothing to
-  // change; the walk jumps to the next visible span or stored sample.
+  // nothing (when cells nest in leaves, as the estimator's means assume),
+  // and a segment there without a stored sample has nothing to change; the
+  // walk jumps to the next visible span or stored sample.
+  const bool jumps = fine->leaf() % est.cell_side() == 0;
   octree::Octree::RayCursor cur(*fine, ray.origin, ray.dir);
   octree::Octree::RayCursor::Span sf{-1.0, -1.0};
   const double first = std::max(0.0, std::floor(ray.t0 / step));
   for (std::uint32_t k = std::max(front, static_cast<std::uint32_t>(first) / f * f); double(k) * step < ray.t1 && t >= estimate_floor;
        k += f) {
     while (ci < cs.size() && cs[ci].key < k) ++ci;
-    {
+    if (jumps) {
       const double first_t = std::max(ray.t0, (double(k) + 0.5) * step);
       const double last_t = (double(k + f) - 0.5) * step;
       if (first_t >= sf.b) sf = cur.next(first_t, last_t);
@@ -731,12 +733,18 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
         // indices in order give refine_segments its list in order, read
         // off a bitmap of the candidates (a sort of the batch's 200,000
         // indices took a core for 10 ms a batch at scale 4).
-        for (std::uint32_t k : batch_cands) in_batch[k >> 6] |= std::uint64_t(1) << (k & 63);
+        std::size_t w_lo = in_batch.size(), w_hi = 0;  // the words the batch sets
+        for (std::uint32_t k : batch_cands) {
+          in_batch[k >> 6] |= std::uint64_t(1) << (k & 63);
+          w_lo = std::min<std::size_t>(w_lo, k >> 6);
+          w_hi = std::max<std::size_t>(w_hi, (k >> 6) + 1);
+        }
         batch_cands.clear();
-        for (std::size_t wd = 0; wd < in_batch.size(); ++wd)
+        for (std::size_t wd = w_lo; wd < w_hi; ++wd) {
           for (std::uint64_t word = in_batch[wd]; word; word &= word - 1)
             batch_cands.push_back(static_cast<std::uint32_t>(wd * 64 + static_cast<std::size_t>(std::countr_zero(word))));
-        std::fill(in_batch.begin(), in_batch.end(), std::uint64_t(0));
+          in_batch[wd] = 0;
+        }
         segs.clear();
         touched.clear();
         for (std::uint32_t k : batch_cands) {

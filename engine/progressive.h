@@ -245,6 +245,8 @@ class SegmentEstimator {
                       int& visible) const {
     return composite(ray_cells(o, d, step), i0, i1, visible);
   }
+  // Voxels a cell has a side.
+  int cell_side() const { return 1 << shift_; }
 
  private:
   int shift_;  // cells of 2^shift_ voxels a side

@@ -444,9 +444,12 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     const glm::dvec3 p = ray.origin + ray.dir * t;
     if (lv.tree && short_walk) {
       // A short walk (one block of a refined segment) asks each sample's
-      // leaf: the same samples as the cursor skips (those in transparent
-      // leaves), without a cursor's descent from the root and its leaf
-      // face crossings for a walk of a few samples.
+      // leaf, without a cursor's descent from the root and its leaf face
+      // crossings for a walk of a few samples. It skips the samples the
+      // cursor skips, those in transparent leaves (but for a sample exactly
+      // on a leaf face, which the cursor may place in the next leaf);
+      // `skipped` counts only the keys inside the box, where the cursor
+      // also counts those a jump passes beyond the ray's exit.
       if (seg.level == 0 && short_transparent >= 0 ? short_transparent == 1 : lv.tree->transparent(lv.tree->leaf_at(p))) {
         ++counters.skipped;
         if (keep == Keep::all) zero(j);

@@ -634,7 +634,8 @@ ok "progressive budget" progressive sloth.vdb --levels 2 --budget-s 1e-6 --no-im
   grep -q '| budget |' pg2/anytime.md && [ ! -e pg2/reference.png ] && passed=$((passed + 1)) ||
   fail "progressive budget: $(cat pg2/anytime.md 2>/dev/null | tail -3)"
 ok "progressive target" progressive sloth.vdb --levels 2 --target-rmse 0.1 --no-images --out pg2 2>/dev/null &&
-  grep -q '| target |' pg2/anytime.md && passed=$((passed + 1)) || fail "progressive target: $(tail -3 pg2/anytime.md)"
+  grep -q '| target |' pg2/anytime.md && grep -q 'schedule segments (estimate order)' pg2/anytime.md &&
+  passed=$((passed + 1)) || fail "progressive target (and the default order): $(tail -3 pg2/anytime.md)"
 # The segment schedule in the bound order: vp and sb end at level 0 within
 # their rounding, and every point's error bound is at least its measured rmse.
 ok "progressive segments" progressive sloth.vdb --method vp,sb --levels 2 --schedule segments --segment-order bound --no-images --out pg3 2>/dev/null &&

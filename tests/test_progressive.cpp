@@ -719,6 +719,37 @@ TEST(ProgressiveSegments, EstimatorCompositeEqualsItsCellsSampleBySample) {
     EXPECT_GT(checked, 500);
     EXPECT_GT(visible_total, 1000);  // the ranges met matter
   }
+  // Rays along -z and -x with every sample on a voxel centre (integer cell
+  // coordinates, a face at every fourth): the walk down an axis against
+  // at(), keys spanning several cells.
+  auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), {}, 2);
+  const engine::SegmentEstimator est(*sc, 4, 1);
+  int visible_total = 0;
+  for (const glm::dvec3 d : {glm::dvec3(0, 0, -1), glm::dvec3(-1, 0, 0)})
+    for (int a = 1; a < 12; ++a) {
+      // From 3 voxels past the far face, one voxel a step: key i's sample
+      // has cell coordinate 32 - i along z (24 - i along x), a whole number.
+      const glm::dvec3 o = d.z < 0 ? glm::dvec3(a + 0.5, 7.5, 33.0) : glm::dvec3(22.0 + 3.0, a + 0.5, 9.5);
+      for (std::uint32_t i0 = 0; i0 < 20; i0 += 3) {
+        const std::uint32_t i1 = i0 + 13;
+        int visible = -1;
+        const glm::vec4 got = est.composite(o, d, 1.0, i0, i1, visible);
+        glm::vec4 want(0.0f);
+        float te = 1.0f;
+        int want_visible = 0;
+        for (std::uint32_t i = i0; i <= i1; ++i) {
+          const glm::vec4& m = est.at(o + d * (double(i) + 0.5));
+          if (!(m.a > 0.0f)) continue;
+          ++want_visible;
+          want += te * m;
+          te *= 1.0f - m.a;
+        }
+        ASSERT_EQ(visible, want_visible) << "d " << d.x << "," << d.z << " a " << a << " keys " << i0 << ".." << i1;
+        for (int c = 0; c < 4; ++c) ASSERT_NEAR(got[c], want[c], 2e-5f) << "channel " << c;
+        visible_total += visible;
+      }
+    }
+  EXPECT_GT(visible_total, 500);
 }
 
 TEST(ProgressiveSegments, RefineFrontsAndSegmentsRejectBadInput) {
