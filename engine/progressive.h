@@ -241,10 +241,6 @@ class SegmentEstimator {
     }
     return sum;
   }
-  glm::vec4 composite(const glm::dvec3& o, const glm::dvec3& d, double step, std::uint32_t i0, std::uint32_t i1,
-                      int& visible) const {
-    return composite(ray_cells(o, d, step), i0, i1, visible);
-  }
   // Voxels a cell has a side.
   int cell_side() const { return 1 << shift_; }
 

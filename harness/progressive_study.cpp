@@ -243,11 +243,12 @@ void write_progressive_study(const engine::Scene& scene, int top, const std::vec
       const engine::Ray ray = scene.camera().ray(p.x, p.y);
       double t = 1.0;
       const double step = scene.step_world();
+      const engine::SegmentEstimator::RayCells cells = est.ray_cells(ray.origin, ray.dir, step);
       for (const Seg& g : p.segs) {
         // The segment's keys inside the ray's box, as the schedule takes them.
         const engine::SegmentKeys in = engine::keys_in_box(ray, step, g.key, f);
         int visible = 0;
-        const glm::vec4 m = in.n ? est.composite(ray.origin, ray.dir, step, in.i0, in.i1, visible) : glm::vec4(0.0f);
+        const glm::vec4 m = in.n ? est.composite(cells, in.i0, in.i1, visible) : glm::vec4(0.0f);
         double d = 0.0;
         for (int c = 0; c < 4; ++c) d = std::max(d, std::abs(double(m[c]) - g.c[c]));
         e[i].push_back(t * d);

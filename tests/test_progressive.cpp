@@ -678,6 +678,22 @@ TEST(ProgressiveSegments, EstimatorCellMeansByHand) {
 // grid (their samples sit on cell faces) and perspective rays, ranges
 // within one cell, across cells and past the volume's faces.
 TEST(ProgressiveSegments, EstimatorCompositeEqualsItsCellsSampleBySample) {
+  // The composite of at() at keys [i0, i1] of the ray o + t d, one sample
+  // at a time; `visible` counts the samples in cells that hold something.
+  auto by_samples = [](const engine::SegmentEstimator& est, const glm::dvec3& o, const glm::dvec3& d, double step,
+                       std::uint32_t i0, std::uint32_t i1, int& visible) {
+    glm::vec4 want(0.0f);
+    float te = 1.0f;
+    visible = 0;
+    for (std::uint32_t i = i0; i <= i1; ++i) {
+      const glm::vec4& m = est.at(o + d * ((double(i) + 0.5) * step));
+      if (!(m.a > 0.0f)) continue;
+      ++visible;
+      want += te * m;
+      te *= 1.0f - m.a;
+    }
+    return want;
+  };
   auto v = shells(57, {22, 18, 30});
   for (int persp = 0; persp < 2; ++persp) {
     SCOPED_TRACE(persp ? "perspective" : "ortho");
@@ -700,16 +716,8 @@ TEST(ProgressiveSegments, EstimatorCompositeEqualsItsCellsSampleBySample) {
           const std::uint32_t i1 = i0 + std::uniform_int_distribution<std::uint32_t>(0, 17)(rng);
           int visible = -1;
           const glm::vec4 got = est.composite(cells, i0, i1, visible);
-          glm::vec4 want(0.0f);
-          float te = 1.0f;
           int want_visible = 0;
-          for (std::uint32_t i = i0; i <= i1; ++i) {
-            const glm::vec4& m = est.at(ray.origin + ray.dir * ((double(i) + 0.5) * step));
-            if (!(m.a > 0.0f)) continue;
-            ++want_visible;
-            want += te * m;
-            te *= 1.0f - m.a;
-          }
+          const glm::vec4 want = by_samples(est, ray.origin, ray.dir, step, i0, i1, want_visible);
           ASSERT_EQ(visible, want_visible) << x << "," << y << " keys " << i0 << ".." << i1;
           for (int c = 0; c < 4; ++c) ASSERT_NEAR(got[c], want[c], 2e-5f) << x << "," << y << " channel " << c;
           ++checked;
@@ -733,17 +741,9 @@ TEST(ProgressiveSegments, EstimatorCompositeEqualsItsCellsSampleBySample) {
       for (std::uint32_t i0 = 0; i0 < 20; i0 += 3) {
         const std::uint32_t i1 = i0 + 13;
         int visible = -1;
-        const glm::vec4 got = est.composite(o, d, 1.0, i0, i1, visible);
-        glm::vec4 want(0.0f);
-        float te = 1.0f;
+        const glm::vec4 got = est.composite(est.ray_cells(o, d, 1.0), i0, i1, visible);
         int want_visible = 0;
-        for (std::uint32_t i = i0; i <= i1; ++i) {
-          const glm::vec4& m = est.at(o + d * (double(i) + 0.5));
-          if (!(m.a > 0.0f)) continue;
-          ++want_visible;
-          want += te * m;
-          te *= 1.0f - m.a;
-        }
+        const glm::vec4 want = by_samples(est, o, d, 1.0, i0, i1, want_visible);
         ASSERT_EQ(visible, want_visible) << "d " << d.x << "," << d.z << " a " << a << " keys " << i0 << ".." << i1;
         for (int c = 0; c < 4; ++c) ASSERT_NEAR(got[c], want[c], 2e-5f) << "channel " << c;
         visible_total += visible;
