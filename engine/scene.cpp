@@ -47,6 +47,8 @@ Scene::Scene(Camera camera, std::vector<LevelSpec> specs, datasets::TransferFunc
   for (const LevelSpec& s : specs)
     if (s.leaf < 0 || s.leaf > 1024) throw std::invalid_argument("scene: a level's leaf size must be in [0, 1024]");
   step_world_ = options_.step * camera_.voxel();
+  if (const float n = options_.shading.shininess; n >= 0.0f && n <= 64.0f && n == std::floor(n))
+    specular_n_ = static_cast<int>(n);
   stop_ = options_.termination > 0.0 ? std::log(options_.termination) : -std::numeric_limits<double>::infinity();
   const auto& d0 = specs[0].volume->dims();
   const glm::dvec3 box0 = glm::dvec3(double(d0.x), double(d0.y), double(d0.z)) * specs[0].volume->spacing();
@@ -121,7 +123,7 @@ double Scene::brick_seconds() const {
 
 bool Scene::brick_gradient(int level, const glm::dvec3& p, glm::dvec3& g) const {
   float vg[4];
-  if (!brick_sample(levels_.at(static_cast<std::size_t>(level)), p, vg)) return false;
+  if (!brick_sample(levels_.at(static_cast<std::size_t>(level)), p, vg, nullptr)) return false;
   g = glm::dvec3(vg[1], vg[2], vg[3]);
   return true;
 }
@@ -245,10 +247,11 @@ inline f4 load4(const float* p) {
 // voxel in a brick is finite).
 inline f4 lerp4(f4 a, f4 b, float t) { return a + t * (b - a); }
 
-// x^n: by squaring for a whole n up to 64 (the usual shininess), else powf.
-inline float specular_power(float x, float n) {
-  if (n >= 0.0f && n <= 64.0f && n == std::floor(n)) {
-    auto k = static_cast<unsigned>(n);
+// x^n: by squaring for a whole n up to 64 (the usual shininess; whole is
+// n as a whole number, found once per scene, else -1), else powf.
+inline float specular_power(float x, float n, int whole) {
+  if (whole >= 0) {
+    auto k = static_cast<unsigned>(whole);
     float r = 1.0f, b = x;
     while (k) {
       if (k & 1u) r *= b;
@@ -264,12 +267,14 @@ inline float specular_power(float x, float n) {
 
 // Inlined into sample(): as a call its result went through memory, and the
 // reload waited on the store (about 6 % of a render, perf annotate).
-[[gnu::always_inline]] inline bool Scene::brick_sample(const Level& lv, const glm::dvec3& p, float vg[4]) const {
+[[gnu::always_inline]] inline bool Scene::brick_sample(const Level& lv, const glm::dvec3& p, float vg[4],
+                                                     BrickRun* run) const {
   if (!lv.bricks) return false;
   const glm::dvec3 u = p * lv.inv_spacing - 0.5;
   // Inside [1, n - 2] on every axis the six lookups never clamp (and the
   // negated form sends NaN to the slow path).
-  if (!(u.x >= 1.0 && u.y >= 1.0 && u.z >= 1.0 && u.x <= lv.u_hi[0] && u.y <= lv.u_hi[1] && u.z <= lv.u_hi[2]))
+  if (!(run && run->inside) &&
+      !(u.x >= 1.0 && u.y >= 1.0 && u.z >= 1.0 && u.x <= lv.u_hi[0] && u.y <= lv.u_hi[1] && u.z <= lv.u_hi[2]))
     return false;
   const GradientBricks& b = *lv.bricks;
   const std::int64_t ix = static_cast<std::int64_t>(u.x), iy = static_cast<std::int64_t>(u.y),
@@ -283,7 +288,17 @@ inline float specular_power(float x, float n) {
     bx = ix / L, by = iy / L, bz = iz / L;
     lx = ix - bx * L, ly = iy - by * L, lz = iz - bz * L;
   }
-  const float* base = b.brick(bx, by, bz);
+  const float* base;
+  if (run) {
+    // A run looks a brick up once for the samples in it (about 8 in a row).
+    if (bx != run->bx || by != run->by || bz != run->bz) {
+      run->base = b.brick(bx, by, bz);
+      run->bx = bx, run->by = by, run->bz = bz;
+    }
+    base = run->base;
+  } else {
+    base = b.brick(bx, by, bz);
+  }
   if (!base) return false;
   const std::int64_t e = L + 1;
   const float* c = base + ((lz * e + ly) * e + lx) * 4;
@@ -310,23 +325,44 @@ bool Scene::classify(int level, const glm::dvec3& p, const glm::dvec3& dir, Samp
   return sample(levels_.at(static_cast<std::size_t>(level)), p, dir, s, 0.0);
 }
 
+bool Scene::inside_bricks(const Level& lv, const glm::dvec3& p, const glm::dvec3& q) const {
+  for (const glm::dvec3& e : {p, q}) {
+    const glm::dvec3 u = e * lv.inv_spacing - 0.5;
+    if (!(u.x >= 1.0 && u.y >= 1.0 && u.z >= 1.0 && u.x <= lv.u_hi[0] && u.y <= lv.u_hi[1] && u.z <= lv.u_hi[2]))
+      return false;
+  }
+  return true;
+}
+
 bool Scene::sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s, double ratio) const {
+  return sample_at(lv, p, dir, s, ratio, nullptr);
+}
+
+[[gnu::always_inline]] inline bool Scene::sample_at(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir,
+                                                  Sample& s, double ratio, BrickRun* run) const {
   float vg[4];
-  const bool from_brick = brick_sample(lv, p, vg);
-  const auto c = tf_.lookup(from_brick ? vg[0] : value(lv, p));
+  if (brick_sample(lv, p, vg, run))
+    return shade(vg[0], [&] { return glm::dvec3(vg[1], vg[2], vg[3]); }, dir, s, ratio);
+  return shade(value(lv, p), [&] { return gradient(lv, p); }, dir, s, ratio);
+}
+
+template <class Gradient>
+[[gnu::always_inline]] inline bool Scene::shade(float v, Gradient&& gradient_at, const glm::dvec3& dir, Sample& s,
+                                              double ratio) const {
+  const auto c = tf_.lookup(v);
   if (c.class_id < 0 || !(c.opacity > 0.0f)) return false;
   s.opacity = ratio > 0.0 ? correct_opacity(c.opacity, ratio) : double(c.opacity);
   s.class_id = static_cast<std::uint8_t>(c.class_id);
   glm::vec3 col = c.colour;
   const ShadingOptions& sh = options_.shading;
   if (sh.enabled) {
-    const glm::dvec3 g = from_brick ? glm::dvec3(vg[1], vg[2], vg[3]) : gradient(lv, p);
+    const glm::dvec3 g = gradient_at();
     const double len = glm::length(g);
     // Blinn-Phong with a headlight: light, view and half vector all lie
     // along the ray, two-sided.
     if (len > 1e-6 && std::isfinite(len)) {
       const float ndl = static_cast<float>(std::min(1.0, std::abs(glm::dot(g, dir)) / len));
-      col = col * (sh.ambient + sh.diffuse * ndl) + glm::vec3(sh.specular * specular_power(ndl, sh.shininess));
+      col = col * (sh.ambient + sh.diffuse * ndl) + glm::vec3(sh.specular * specular_power(ndl, sh.shininess, specular_n_));
     } else {
       col = col * (sh.ambient + sh.diffuse);
     }
@@ -420,6 +456,45 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   // leaf has all its level-0 samples in that leaf (a leaf is a box, each
   // axis's leaf index is monotone along the ray): one look for all of them
   // (-1: none, the samples ask one by one).
+  // One sample at key j of level lv, at p: composited if visible (an edit's
+  // opacity applied); true if the ray stops after it. Both the key-by-key
+  // loop and a span's run below take their samples through it.
+  auto consume = [&](std::uint32_t key, Sample& s, bool sampled) __attribute__((always_inline)) -> bool {
+    ++counters.samples;
+    bool visible = false;
+    if (sampled) {
+      s.id = key;
+      double o = static_cast<float>(sanitize_opacity(s.opacity));
+      for (const OpacityEdit* e : my_edits)
+        if (e->selects_sample(s.class_id, key)) o = e->apply(o);
+      s.opacity = o;
+      visible = s.opacity > 0.0;
+    }
+    if (visible) {
+      ++counters.composited;
+      sink.add(s);
+      bool stops;
+      if (plain) {
+        plane_t = absorb(plane_t, static_cast<float>(sanitize_opacity(s.opacity)));
+        stops = plane_t < stop_t;
+      } else {
+        transmittance.absorb(s.opacity);
+        stops = transmittance.value() < stop_t;
+      }
+      if (stops) {
+        ++counters.terminated;
+        return true;
+      }
+    } else if (keep == Keep::all) {
+      zero(key);
+    }
+    return false;
+  };
+  auto take = [&](const Level& lv, std::uint32_t key, const glm::dvec3& p) __attribute__((always_inline)) -> bool {
+    Sample s;
+    const bool sampled = sample_at(lv, p, ray.dir, s, lv.opacity_ratio, nullptr);
+    return consume(key, s, sampled);
+  };
   int short_transparent = -1;
   if (short_walk && levels_[0].tree && j < hi) {
     const octree::Octree& fine_tree = *levels_[0].tree;
@@ -509,36 +584,69 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
         j = next;
         continue;
       }
-    }
-    ++counters.samples;
-    Sample s;
-    bool visible = false;
-    if (sample(lv, p, ray.dir, s, lv.opacity_ratio)) {
-      s.id = j;
-      double o = static_cast<float>(sanitize_opacity(s.opacity));
-      for (const OpacityEdit* e : my_edits)
-        if (e->selects_sample(s.class_id, j)) o = e->apply(o);
-      s.opacity = o;
-      visible = s.opacity > 0.0;
-    }
-    if (visible) {
-      ++counters.composited;
-      sink.add(s);
-      bool stops;
-      if (plain) {
-        plane_t = absorb(plane_t, static_cast<float>(sanitize_opacity(s.opacity)));
-        stops = plane_t < stop_t;
-      } else {
-        transmittance.absorb(s.opacity);
-        stops = transmittance.value() < stop_t;
+      if (!refined && !bits) {
+        // A run: the samples of this span, up to the ray's exit and to
+        // where the level changes (the end of the fine front), in one
+        // loop. The loop above would find for each of them what it finds
+        // for this one (same level, inside the span and the box), so the
+        // run takes the very same samples without asking again; it stops
+        // where any of that may change, and the loop above goes on there.
+        //
+        // It goes in batches of up to 8 samples, in three passes: their
+        // values and gradients from the bricks, their classification and
+        // shading, and last compositing them in order (which may stop the
+        // ray: the samples behind that are dropped, uncounted). Each pass
+        // over independent samples lets the processor overlap their long
+        // chains (a load, the interpolation, the transfer function, a
+        // square root and a division), which one sample after another
+        // through the whole chain does not: a third less time per sample.
+        // Samples without a brick take sample()'s own path.
+        const double t_end = std::min(sp.b, ray.t1);
+        const std::uint32_t end = j < fine_end ? std::min(hi, fine_end) : hi;
+        const auto df = static_cast<std::uint32_t>(f);
+        BrickRun run;
+        run.inside = lv.bricks && std::isfinite(t_end) && inside_bricks(lv, p, ray.origin + ray.dir * t_end);
+        constexpr int batch = 8;
+        glm::dvec3 q = p;
+        bool more = true;
+        while (more) {
+          std::uint32_t keys[batch];
+          glm::dvec3 at[batch];
+          float vg[batch][4];
+          bool brick[batch];
+          int n = 0;
+          for (;;) {
+            keys[n] = j;
+            at[n] = q;
+            brick[n] = brick_sample(lv, q, vg[n], &run);
+            ++n;
+            j += df;
+            if (j >= end) {
+              more = false;
+              break;
+            }
+            const double tk = (double(j) + 0.5 * f) * step_world_;
+            if (!(tk < t_end)) {
+              more = false;
+              break;
+            }
+            q = ray.origin + ray.dir * tk;
+            if (n == batch) break;
+          }
+          Sample s[batch];
+          bool sampled[batch];
+          for (int k = 0; k < n; ++k) {
+            const float* g = vg[k];
+            sampled[k] = brick[k] ? shade(g[0], [g] { return glm::dvec3(g[1], g[2], g[3]); }, ray.dir, s[k], lv.opacity_ratio)
+                                  : sample_at(lv, at[k], ray.dir, s[k], lv.opacity_ratio, nullptr);
+          }
+          for (int k = 0; k < n; ++k)
+            if (consume(keys[k], s[k], sampled[k])) return {keys[k] + df, true};
+        }
+        continue;
       }
-      if (stops) {
-        ++counters.terminated;
-        return {j + static_cast<std::uint32_t>(f), true};
-      }
-    } else if (keep == Keep::all) {
-      zero(j);
     }
+    if (take(lv, j, p)) return {j + static_cast<std::uint32_t>(f), true};
     j += static_cast<std::uint32_t>(f);
   }
   return {std::max(j, hi), false};

@@ -312,12 +312,31 @@ class Scene {
   // ratio > 0: the opacity corrected for that spacing ratio; 0: as the
   // transfer function gives it.
   bool sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s, double ratio) const;
+  // Where a run of samples along one ray (march) stands in the bricks: the
+  // brick it looked up last, and whether the whole run lies inside the
+  // bricks' bounds (then no sample tests them).
+  struct BrickRun {
+    std::int64_t bx = -1, by = -1, bz = -1;
+    const float* base = nullptr;
+    bool inside = false;
+  };
+  // The classification and shading of a value v whose gradient (called
+  // only when needed) is gradient_at(); false if transparent.
+  template <class Gradient>
+  bool shade(float v, Gradient&& gradient_at, const glm::dvec3& dir, Sample& s, double ratio) const;
+  // sample(), inlined where it is called; `run` (or null) as above.
+  bool sample_at(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s, double ratio,
+                 BrickRun* run) const;
   float value(const Level& lv, const glm::dvec3& p) const;
   // Central differences of the trilinear field at p (six lookups).
   glm::dvec3 gradient(const Level& lv, const glm::dvec3& p) const;
   // Value and gradient at p from the level's bricks (one lookup of 8
   // corners); false when p has no brick or lies within a voxel of a face.
-  bool brick_sample(const Level& lv, const glm::dvec3& p, float vg[4]) const;
+  bool brick_sample(const Level& lv, const glm::dvec3& p, float vg[4], BrickRun* run) const;
+  // True if every point of the segment from p to q has u = p / spacing - 0.5
+  // inside the bricks' bounds [1, u_hi] (u is monotone along a ray in each
+  // axis, rounding included, so its ends decide).
+  bool inside_bricks(const Level& lv, const glm::dvec3& p, const glm::dvec3& q) const;
   void build_bricks(Level& lv);
 
   Camera camera_;
@@ -327,6 +346,7 @@ class Scene {
   double step_world_;  // S in world units
   double stop_;
   std::uint32_t key_limit_;  // keys of every ray stay below this
+  int specular_n_ = -1;      // the shininess if a whole number in [0, 64] (powers by squaring), else -1
   int segment_words_ = 1;
   // Each level's factor, and the key of the segment containing key j at
   // that level (a mask where the factor is a power of two: no division in

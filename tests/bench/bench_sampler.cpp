@@ -11,7 +11,8 @@
 //   build/tests/bench_sampler --benchmark_out=results/bench_sampler.json --benchmark_out_format=json
 // VPLANE_BENCH_VOLUME=FILE renders that volume (any format `vplane info`
 // reads, its density grid) with the same transfer function instead of the
-// sloth, e.g. the MRI template of Debian's mricron-data.
+// sloth, e.g. the MRI template of Debian's mricron-data; VPLANE_BENCH_TF=FILE
+// with the transfer function of that file (e.g. datasets/mri.tf.json).
 #include <benchmark/benchmark.h>
 
 #include <chrono>
@@ -49,6 +50,21 @@ std::shared_ptr<const datasets::Volume> sloth() {
   return v;
 }
 
+const datasets::TransferFunction& transfer_function() {
+  static const auto tf = [] {
+    if (const char* file = std::getenv("VPLANE_BENCH_TF"); file && *file) {
+      try {
+        return datasets::TransferFunction::load(file);
+      } catch (const std::exception& e) {
+        std::fprintf(stderr, "bench_sampler: VPLANE_BENCH_TF: %s\n", e.what());
+        std::exit(1);
+      }
+    }
+    return datasets::TransferFunction::sloth_default();
+  }();
+  return tf;
+}
+
 void render_bench(benchmark::State& st, engine::Method method) {
   const int level = static_cast<int>(st.range(0));
   const bool shaded = st.range(1) != 0;
@@ -61,7 +77,7 @@ void render_bench(benchmark::State& st, engine::Method method) {
   so.shading.enabled = shaded;
   so.gradient_bricks = bricks;
   const engine::Scene scene(engine::Camera::ortho_z(full->dims(), full->spacing()),
-                            {{full, 1, "full"}, {half, 2, "z/2"}}, datasets::TransferFunction::sloth_default(), so);
+                            {{full, 1, "full"}, {half, 2, "z/2"}}, transfer_function(), so);
   engine::SceneState state;
   state.base = level;
   auto r = engine::make_renderer(method, scene, state, {});
