@@ -12,12 +12,18 @@
 
 namespace vplane::engine {
 
-GradientBricks::GradientBricks(const datasets::Volume& v, const octree::Octree& tree) {
+GradientBricks::GradientBricks(const datasets::Volume& v, const octree::Octree& tree, int fastest) {
   const auto t0 = std::chrono::steady_clock::now();
   leaf_ = tree.leaf();
   shift_ = (leaf_ & (leaf_ - 1)) == 0 ? static_cast<int>(std::countr_zero(static_cast<unsigned>(leaf_))) : -1;
   leaves_ = tree.nodes(0);
   const std::int64_t e = leaf_ + 1;
+  // The fastest axis, then the other two in order.
+  fastest_ = std::clamp(fastest, 0, 2);
+  std::int64_t s = 4;
+  strides_[fastest_] = s;
+  for (int a = 0; a < 3; ++a)
+    if (a != fastest_) strides_[a] = (s *= e);
   brick_floats_ = static_cast<std::size_t>(e * e * e * 4);
   slots_.assign(static_cast<std::size_t>(leaves_.count()), -1);
   std::vector<std::int64_t> visible;
@@ -36,7 +42,7 @@ GradientBricks::GradientBricks(const datasets::Volume& v, const octree::Octree& 
     for (std::size_t b = r.begin(); b < r.end(); ++b) {
       const std::int64_t li = visible[b];
       const std::int64_t bx = li % leaves_.x, by = li / leaves_.x % leaves_.y, bz = li / (leaves_.x * leaves_.y);
-      float* out = pool_.data() + b * brick_floats_;
+      float* const brick = pool_.data() + b * brick_floats_;
       bool finite = true;
       for (std::int64_t lz = 0; lz < e; ++lz) {
         const std::int64_t k = std::min(bz * leaf_ + lz, n[2] - 1);
@@ -44,7 +50,8 @@ GradientBricks::GradientBricks(const datasets::Volume& v, const octree::Octree& 
         for (std::int64_t ly = 0; ly < e; ++ly) {
           const std::int64_t j = std::min(by * leaf_ + ly, n[1] - 1);
           const std::int64_t j0 = std::max<std::int64_t>(j - 1, 0), j1 = std::min(j + 1, n[1] - 1);
-          for (std::int64_t lx = 0; lx < e; ++lx, out += 4) {
+          for (std::int64_t lx = 0; lx < e; ++lx) {
+            float* const out = brick + lx * strides_[0] + ly * strides_[1] + lz * strides_[2];
             const std::int64_t i = std::min(bx * leaf_ + lx, n[0] - 1);
             const std::int64_t i0 = std::max<std::int64_t>(i - 1, 0), i1 = std::min(i + 1, n[0] - 1);
             const float a = v.at(i, j, k);

@@ -32,16 +32,22 @@ namespace vplane::engine {
 
 class GradientBricks {
  public:
-  // Bricks for the visible leaves of `tree` (a tree over `volume`).
+  // Bricks for the visible leaves of `tree` (a tree over `volume`), with
+  // axis `fastest` (0 x, 1 y, 2 z) varying fastest in memory: the rays'
+  // main axis, so that a ray's samples one after another read neighbouring
+  // voxels (16 bytes apart, not a plane of the brick apart).
   // Throws datasets::InputError if they would pass the memory limit.
-  GradientBricks(const datasets::Volume& volume, const octree::Octree& tree);
+  GradientBricks(const datasets::Volume& volume, const octree::Octree& tree, int fastest = 0);
 
-  // The (leaf + 1)^3 x 4 floats of leaf (bx, by, bz), x fastest, then y,
-  // then z, each voxel (value, gx, gy, gz); null when the leaf has none.
+  // The (leaf + 1)^3 x 4 floats of leaf (bx, by, bz), each voxel (value,
+  // gx, gy, gz), voxel (lx, ly, lz) at lx stride(0) + ly stride(1) +
+  // lz stride(2) floats; null when the leaf has none.
   const float* brick(std::int64_t bx, std::int64_t by, std::int64_t bz) const {
     const std::int32_t s = slots_[static_cast<std::size_t>((bz * leaves_.y + by) * leaves_.x + bx)];
     return s < 0 ? nullptr : pool_.data() + static_cast<std::size_t>(s) * brick_floats_;
   }
+  std::int64_t stride(int axis) const { return strides_[axis]; }
+  int fastest() const { return fastest_; }
   int leaf() const { return leaf_; }
   int leaf_shift() const { return shift_; }  // log2(leaf), -1 if leaf is not a power of two
   std::size_t bricks() const { return bricks_; }
@@ -49,7 +55,8 @@ class GradientBricks {
   double build_seconds() const { return build_seconds_; }
 
  private:
-  int leaf_ = 8, shift_ = 3;
+  int leaf_ = 8, shift_ = 3, fastest_ = 0;
+  std::int64_t strides_[3] = {4, 36, 324};
   datasets::Dims leaves_;
   std::size_t brick_floats_ = 0, bricks_ = 0;
   std::vector<std::int32_t> slots_;

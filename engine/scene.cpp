@@ -97,6 +97,12 @@ Scene::Scene(Camera camera, std::vector<LevelSpec> specs, datasets::TransferFunc
     }
 }
 
+int Scene::main_axis() const {
+  // The axis the central pixel's ray runs along the most (z for ortho-z).
+  const glm::dvec3 d = glm::abs(camera_.ray(width() / 2, height() / 2).dir);
+  return d.z >= d.x && d.z >= d.y ? 2 : d.y >= d.x ? 1 : 0;
+}
+
 void Scene::build_bricks(Level& lv) {
   const auto& d = lv.volume->dims();
   lv.u_hi[0] = double(d.x - 2);
@@ -104,7 +110,7 @@ void Scene::build_bricks(Level& lv) {
   lv.u_hi[2] = double(d.z - 2);
   lv.bricks.reset();
   if (lv.tree && options_.shading.enabled && options_.gradient_bricks && d.x >= 3 && d.y >= 3 && d.z >= 3)
-    lv.bricks = std::make_shared<const GradientBricks>(*lv.volume, *lv.tree);
+    lv.bricks = std::make_shared<const GradientBricks>(*lv.volume, *lv.tree, main_axis());
 }
 
 std::size_t Scene::brick_bytes() const {
@@ -300,16 +306,21 @@ inline float specular_power(float x, float n, int whole) {
     base = b.brick(bx, by, bz);
   }
   if (!base) return false;
-  const std::int64_t e = L + 1;
-  const float* c = base + ((lz * e + ly) * e + lx) * 4;
-  const std::int64_t dy = e * 4, dz = e * e * 4;
+  const std::int64_t sx = b.stride(0), sy = b.stride(1), sz = b.stride(2);
+  const float* c = base + lx * sx + ly * sy + lz * sz;
   const float fx = static_cast<float>(u.x - double(ix)), fy = static_cast<float>(u.y - double(iy)),
               fz = static_cast<float>(u.z - double(iz));
-  const f4 c00 = lerp4(load4(c), load4(c + 4), fx);
-  const f4 c10 = lerp4(load4(c + dy), load4(c + dy + 4), fx);
-  const f4 c01 = lerp4(load4(c + dz), load4(c + dz + 4), fx);
-  const f4 c11 = lerp4(load4(c + dz + dy), load4(c + dz + dy + 4), fx);
-  const f4 r = lerp4(lerp4(c00, c10, fy), lerp4(c01, c11, fy), fz);
+  // An axis whose fraction is 0 (a sample on a voxel's plane: every
+  // sample of the paper's ortho-z rays at a whole step) takes the near
+  // corners as they are, which is what the lerp would give (t = 0), and
+  // skips the loads of the far ones. Along one ray the tests go the same way
+  // sample after sample.
+  auto row = [&](const float* q) {
+    const f4 a = load4(q);
+    return fx != 0.0f ? lerp4(a, load4(q + sx), fx) : a;
+  };
+  auto plane = [&](const float* q) { return fy != 0.0f ? lerp4(row(q), row(q + sy), fy) : row(q); };
+  const f4 r = fz != 0.0f ? lerp4(plane(c), plane(c + sz), fz) : plane(c);
   __builtin_memcpy(vg, &r, sizeof r);
   return true;
 }

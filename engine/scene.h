@@ -338,6 +338,7 @@ class Scene {
   // axis, rounding included, so its ends decide).
   bool inside_bricks(const Level& lv, const glm::dvec3& p, const glm::dvec3& q) const;
   void build_bricks(Level& lv);
+  int main_axis() const;  // the axis the rays mostly run along (the bricks' fastest)
 
   Camera camera_;
   std::vector<Level> levels_;
