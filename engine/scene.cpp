@@ -506,6 +506,90 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     const bool sampled = sample_at(lv, p, ray.dir, s, lv.opacity_ratio, nullptr);
     return consume(key, s, sampled);
   };
+  // The key below which every key from j on lies at j's level: the end of
+  // the fine front, of j's block of refined-segment bits, or the block
+  // holding the next refinement boundary (as the span jump below finds it).
+  auto level_end = [&](std::uint32_t from) -> std::uint32_t {
+    if (from < fine_end) return std::min(hi, fine_end);
+    std::uint32_t e = hi;
+    if (bits) {
+      const auto F = static_cast<std::uint32_t>(f_max);
+      e = std::min(e, from < bits_base ? bits_base : bits_base + ((from - bits_base) / F + 1u) * F);
+    }
+    if (refined) {
+      const std::uint32_t a = align_down(from, f_max);
+      std::uint32_t b = UINT32_MAX;
+      for (const Refinement* r : mine) {
+        if (r->key_lo > a) b = std::min(b, r->key_lo);
+        if (r->key_hi > a) b = std::min(b, r->key_hi);
+      }
+      if (b != UINT32_MAX) e = std::min(e, align_down(b, f_max));
+    }
+    return e;
+  };
+  // A run of samples at keys j, j + f, ... of level lv below `end` and at t
+  // below t_end, none in a transparent leaf, the first at p; j ends past
+  // the last. True if the ray stopped (its end in `stopped`).
+  //
+  // It goes in batches of up to 8 samples, in three passes: their values
+  // and gradients from the bricks, their classification and shading, and
+  // last compositing them in order (which may stop the ray: the samples
+  // behind that are dropped, uncounted). Each pass over independent
+  // samples lets the processor overlap their long chains (a load, the
+  // interpolation, the transfer function, a square root and a division),
+  // which one sample after another through the whole chain does not: a
+  // third less time per sample. Samples without a brick take sample()'s
+  // own path. A run looks each brick up once, and tests the bricks' bounds
+  // at its ends only when the whole run lies inside them.
+  RayEnd stopped{0, true};
+  auto run = [&](const Level& lv, int f, std::uint32_t end, double t_end, const glm::dvec3& p) -> bool {
+    const auto df = static_cast<std::uint32_t>(f);
+    // No sample of the run lies past t_last (the key before `end`).
+    const double t_last = std::min(t_end, (double(end) - 0.5 * f) * step_world_);
+    BrickRun bricks;
+    bricks.inside = lv.bricks && std::isfinite(t_last) && inside_bricks(lv, p, ray.origin + ray.dir * t_last);
+    constexpr int batch = 8;
+    glm::dvec3 q = p;
+    bool more = true;
+    while (more) {
+      std::uint32_t keys[batch];
+      glm::dvec3 at[batch];
+      float vg[batch][4];
+      bool brick[batch];
+      int n = 0;
+      for (;;) {
+        keys[n] = j;
+        at[n] = q;
+        brick[n] = brick_sample(lv, q, vg[n], &bricks);
+        ++n;
+        j += df;
+        if (j >= end) {
+          more = false;
+          break;
+        }
+        const double tk = (double(j) + 0.5 * f) * step_world_;
+        if (!(tk < t_end)) {
+          more = false;
+          break;
+        }
+        q = ray.origin + ray.dir * tk;
+        if (n == batch) break;
+      }
+      Sample s[batch];
+      bool sampled[batch];
+      for (int k = 0; k < n; ++k) {
+        const float* g = vg[k];
+        sampled[k] = brick[k] ? shade(g[0], [g] { return glm::dvec3(g[1], g[2], g[3]); }, ray.dir, s[k], lv.opacity_ratio)
+                              : sample_at(lv, at[k], ray.dir, s[k], lv.opacity_ratio, nullptr);
+      }
+      for (int k = 0; k < n; ++k)
+        if (consume(keys[k], s[k], sampled[k])) {
+          stopped.next = keys[k] + df;
+          return true;
+        }
+    }
+    return false;
+  };
   int short_transparent = -1;
   if (short_walk && levels_[0].tree && j < hi) {
     const octree::Octree& fine_tree = *levels_[0].tree;
@@ -542,6 +626,12 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
         j += static_cast<std::uint32_t>(f);
         continue;
       }
+      // All of its level-0 samples in one visible leaf: a run of them.
+      if (seg.level == 0 && short_transparent == 0)
+        if (const std::uint32_t end = level_end(j); end >= j + 2u * static_cast<std::uint32_t>(f)) {
+          if (run(lv, f, end, ray.t1, p)) return stopped;
+          continue;
+        }
     } else if (lv.tree) {
       // Empty-space skipping: one cursor per level, asked again only when
       // the walk passes the end of the span it last returned.
@@ -595,65 +685,13 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
         j = next;
         continue;
       }
-      if (!refined && !bits) {
-        // A run: the samples of this span, up to the ray's exit and to
-        // where the level changes (the end of the fine front), in one
-        // loop. The loop above would find for each of them what it finds
-        // for this one (same level, inside the span and the box), so the
-        // run takes the very same samples without asking again; it stops
-        // where any of that may change, and the loop above goes on there.
-        //
-        // It goes in batches of up to 8 samples, in three passes: their
-        // values and gradients from the bricks, their classification and
-        // shading, and last compositing them in order (which may stop the
-        // ray: the samples behind that are dropped, uncounted). Each pass
-        // over independent samples lets the processor overlap their long
-        // chains (a load, the interpolation, the transfer function, a
-        // square root and a division), which one sample after another
-        // through the whole chain does not: a third less time per sample.
-        // Samples without a brick take sample()'s own path.
-        const double t_end = std::min(sp.b, ray.t1);
-        const std::uint32_t end = j < fine_end ? std::min(hi, fine_end) : hi;
-        const auto df = static_cast<std::uint32_t>(f);
-        BrickRun run;
-        run.inside = lv.bricks && std::isfinite(t_end) && inside_bricks(lv, p, ray.origin + ray.dir * t_end);
-        constexpr int batch = 8;
-        glm::dvec3 q = p;
-        bool more = true;
-        while (more) {
-          std::uint32_t keys[batch];
-          glm::dvec3 at[batch];
-          float vg[batch][4];
-          bool brick[batch];
-          int n = 0;
-          for (;;) {
-            keys[n] = j;
-            at[n] = q;
-            brick[n] = brick_sample(lv, q, vg[n], &run);
-            ++n;
-            j += df;
-            if (j >= end) {
-              more = false;
-              break;
-            }
-            const double tk = (double(j) + 0.5 * f) * step_world_;
-            if (!(tk < t_end)) {
-              more = false;
-              break;
-            }
-            q = ray.origin + ray.dir * tk;
-            if (n == batch) break;
-          }
-          Sample s[batch];
-          bool sampled[batch];
-          for (int k = 0; k < n; ++k) {
-            const float* g = vg[k];
-            sampled[k] = brick[k] ? shade(g[0], [g] { return glm::dvec3(g[1], g[2], g[3]); }, ray.dir, s[k], lv.opacity_ratio)
-                                  : sample_at(lv, at[k], ray.dir, s[k], lv.opacity_ratio, nullptr);
-          }
-          for (int k = 0; k < n; ++k)
-            if (consume(keys[k], s[k], sampled[k])) return {keys[k] + df, true};
-        }
+      // A run: the samples of this span, up to the ray's exit and to where
+      // the level may change. The loop here would find for each of them
+      // what it finds for this one (same level, inside the span and the
+      // box), so the run takes the very same samples without asking again;
+      // it stops where any of that may change, and this loop goes on there.
+      if (const std::uint32_t end = level_end(j); end >= j + 2u * static_cast<std::uint32_t>(f)) {
+        if (run(lv, f, end, std::min(sp.b, ray.t1), p)) return stopped;
         continue;
       }
     }
