@@ -6,7 +6,9 @@
 #include <bit>
 #include <cmath>
 #include <limits>
+#include <new>
 #include <stdexcept>
+#include <type_traits>
 
 #include <glm/common.hpp>
 #include <glm/geometric.hpp>
@@ -437,7 +439,15 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   for (const OpacityEdit& e : state.edits)
     if (e.region.contains(x, y, width())) my_edits.push_back(&e);
   using Span = octree::Octree::RayCursor::Span;
-  std::array<octree::Octree::RayCursor, max_levels> cursors;
+  // One cursor per level, made when the walk first needs it (a walk of a
+  // refined segment or two needs one at most, and making all 17 up front
+  // was a store of 1.5 KB per walk).
+  union CursorSlot {
+    CursorSlot() {}
+    octree::Octree::RayCursor c;
+  };
+  static_assert(std::is_trivially_destructible_v<octree::Octree::RayCursor>);
+  std::array<CursorSlot, max_levels> cursors;
   std::array<Span, max_levels> spans;
   spans.fill({-std::numeric_limits<double>::infinity(), -std::numeric_limits<double>::infinity()});
   std::uint32_t cursor_made = 0;
@@ -639,10 +649,10 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
       Span& sp = spans[l];
       if (t >= sp.b) {
         if (!(cursor_made >> l & 1)) {
-          cursors[l] = octree::Octree::RayCursor(*lv.tree, ray.origin, ray.dir);
+          new (&cursors[l].c) octree::Octree::RayCursor(*lv.tree, ray.origin, ray.dir);
           cursor_made |= 1u << l;
         }
-        sp = cursors[l].next(t, t_hi);
+        sp = cursors[l].c.next(t, t_hi);
       }
       if (t < sp.a) {
         const double t_exit = sp.a;
