@@ -33,7 +33,26 @@ Counters& Counters::operator+=(const Counters& o) {
 
 namespace {
 
-std::uint32_t align_down(std::uint32_t j, int f) { return j - j % static_cast<std::uint32_t>(f); }
+// j down to a multiple of f (a mask for a power of two: the factors
+// usually are, and a division per walk showed in the refinements' profile).
+std::uint32_t align_down(std::uint32_t j, int f) {
+  const auto u = static_cast<std::uint32_t>(f);
+  return (u & (u - 1)) == 0 ? j & ~(u - 1) : j - j % u;
+}
+
+// std::floor and std::ceil, the same values (but for the sign of a zero),
+// inline for |x| < 2^52: without SSE4.1 the library's are calls, three of
+// them at the start of every walk.
+inline double floor_of(double x) {
+  if (!(std::abs(x) < 0x1p52)) return std::floor(x);
+  const auto t = static_cast<double>(static_cast<std::int64_t>(x));
+  return t > x ? t - 1.0 : t;
+}
+inline double ceil_of(double x) {
+  if (!(std::abs(x) < 0x1p52)) return std::ceil(x);
+  const auto t = static_cast<double>(static_cast<std::int64_t>(x));
+  return t < x ? t + 1.0 : t;
+}
 
 }  // namespace
 
@@ -452,12 +471,12 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   spans.fill({-std::numeric_limits<double>::infinity(), -std::numeric_limits<double>::infinity()});
   std::uint32_t cursor_made = 0;
   const int f_max = factor(levels() - 1);
-  const double first = std::floor(ray.t0 / step_world_);
+  const double first = floor_of(ray.t0 / step_world_);
   std::uint32_t j = std::max(from, align_down(static_cast<std::uint32_t>(std::max(first, 0.0)), f_max));
   // No segment starting at or after this key has its centre inside the box
   // (aligned for every level): where an exited ray ends, whichever way the
   // walk got there.
-  const double last = std::ceil(std::ceil(ray.t1 / step_world_) / f_max) * f_max;
+  const double last = ceil_of(ceil_of(ray.t1 / step_world_) / f_max) * f_max;
   const std::uint32_t exit_key = static_cast<std::uint32_t>(std::min(last, double(key_limit_)));
   hi = std::min(hi, exit_key);
   // Past the last key's segment (at the coarsest factor) no span matters.
