@@ -222,6 +222,49 @@ TEST(Scene, GradientBricksChangeNoSampleBeyondRounding) {
   EXPECT_EQ(ca.samples, cb.samples);
 }
 
+// A walk takes the samples of a span in runs and batches (Scene::march);
+// walks of one key each take them one by one (each a short walk that asks
+// the sample's leaf). Both hand out the very same visible samples, bit for
+// bit: along the paper's ortho-z rays (samples on voxel planes and leaf
+// faces, the bricks' fast axis z), an oblique parallel view at a step of
+// 0.7 and a perspective one, with bricks of 8 and 4.
+TEST(Scene, RunsTakeTheSamplesWalksOfOneKeyTake) {
+  auto v = random_body(9, {32, 28, 48});
+  for (int brick : {8, 4})
+    for (int view = 0; view < 3; ++view) {
+      engine::SceneOptions o;
+      o.brick = brick;
+      o.termination = 0.0;  // the walks of one key could not know where the ray stops
+      if (view == 1) o.step = 0.7;
+      const engine::Camera cam =
+          view == 0   ? engine::Camera::ortho_z(v->dims(), v->spacing())
+          : view == 1 ? engine::Camera::ortho(v->dims(), v->spacing(), glm::dvec3(0.3, -0.2, 1.0), glm::dvec3(0, 1, 0), 24, 22)
+                      : engine::Camera::perspective(v->dims(), v->spacing(), glm::dvec3(20, 12, -30), glm::dvec3(14, 13, 24),
+                                                    glm::dvec3(0, 1, 0), 40.0, 22, 20);
+      const engine::Scene s(cam, {{v, 1, "full"}}, datasets::TransferFunction::sloth_default(), o);
+      ASSERT_GT(s.brick_bytes(), 0u);
+      std::size_t compared = 0;
+      for (int y = 0; y < s.height(); ++y)
+        for (int x = 0; x < s.width(); ++x) {
+          engine::Counters c;
+          std::vector<engine::Sample> whole, single;
+          const std::uint32_t first = s.first_key(x, y);
+          const std::uint32_t end = first + 400;  // past every ray's exit here
+          s.walk_range({}, x, y, first, end, whole, c);
+          for (std::uint32_t k = first; k < end; ++k) s.walk_range({}, x, y, k, k + 1, single, c);
+          ASSERT_EQ(whole.size(), single.size()) << "pixel " << x << "," << y << " view " << view;
+          for (std::size_t i = 0; i < whole.size(); ++i) {
+            ASSERT_EQ(whole[i].id, single[i].id);
+            ASSERT_EQ(whole[i].class_id, single[i].class_id);
+            ASSERT_EQ(whole[i].opacity, single[i].opacity);
+            for (int ch = 0; ch < 3; ++ch) ASSERT_EQ(whole[i].colour[ch], single[i].colour[ch]);
+          }
+          compared += whole.size();
+        }
+      EXPECT_GT(compared, 2000u) << "brick " << brick << " view " << view;
+    }
+}
+
 // walk_composite (the exact renderer's path: samples straight into the
 // compositor with the walk's log1p terms) gives composite(walk()) bit for
 // bit, with the same counters, with edits and at two levels.
