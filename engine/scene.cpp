@@ -538,22 +538,27 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   // The key below which every key from j on lies at j's level: the end of
   // the fine front, of j's block of refined-segment bits, or the block
   // holding the next refinement boundary (as the span jump below finds it).
-  auto level_end = [&](std::uint32_t from) -> std::uint32_t {
+  // The block of f_max keys holding the nearest refinement boundary past
+  // the block of key `from` (UINT32_MAX: none). Below it every aligned key
+  // is in or out of each refinement as at `from`, so level_at does not
+  // change.
+  auto refinement_block = [&](std::uint32_t from) -> std::uint32_t {
+    const std::uint32_t a = align_down(from, f_max);
+    std::uint32_t b = UINT32_MAX;
+    for (const Refinement* r : mine) {
+      if (r->key_lo > a) b = std::min(b, r->key_lo);
+      if (r->key_hi > a) b = std::min(b, r->key_hi);
+    }
+    return b == UINT32_MAX ? b : align_down(b, f_max);
+  };
+  auto same_level_until = [&](std::uint32_t from) -> std::uint32_t {
     if (from < fine_end) return std::min(hi, fine_end);
     std::uint32_t e = hi;
     if (bits) {
       const auto F = static_cast<std::uint32_t>(f_max);
       e = std::min(e, from < bits_base ? bits_base : bits_base + ((from - bits_base) / F + 1u) * F);
     }
-    if (refined) {
-      const std::uint32_t a = align_down(from, f_max);
-      std::uint32_t b = UINT32_MAX;
-      for (const Refinement* r : mine) {
-        if (r->key_lo > a) b = std::min(b, r->key_lo);
-        if (r->key_hi > a) b = std::min(b, r->key_hi);
-      }
-      if (b != UINT32_MAX) e = std::min(e, align_down(b, f_max));
-    }
+    if (refined) e = std::min(e, refinement_block(from));
     return e;
   };
   // A run of samples at keys j, j + f, ... of level lv below `end` and at t
@@ -657,7 +662,7 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
       }
       // All of its level-0 samples in one visible leaf: a run of them.
       if (seg.level == 0 && short_transparent == 0)
-        if (const std::uint32_t end = level_end(j); end >= j + 2u * static_cast<std::uint32_t>(f)) {
+        if (const std::uint32_t end = same_level_until(j); end >= j + 2u * static_cast<std::uint32_t>(f)) {
           if (run(lv, f, end, ray.t1, p)) return stopped;
           continue;
         }
@@ -679,18 +684,9 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
         // Jump to the first sample at or past the span's start, while the
         // level stays this one: all along for a pixel without refinements;
         // else up to the block of f_max keys holding the next refinement
-        // boundary (below it every aligned key is in or out of each
-        // refinement as at j, so level_at does not change).
+        // boundary.
         std::uint32_t level_end = hi;
-        if (refined) {
-          const std::uint32_t a = align_down(j, f_max);
-          std::uint32_t b = UINT32_MAX;
-          for (const Refinement* r : mine) {
-            if (r->key_lo > a) b = std::min(b, r->key_lo);
-            if (r->key_hi > a) b = std::min(b, r->key_hi);
-          }
-          if (b != UINT32_MAX) level_end = std::min(level_end, align_down(b, f_max));
-        }
+        if (refined) level_end = std::min(level_end, refinement_block(j));
         // Refined segments change the level at block boundaries: no jump
         // past this block behind the front.
         if (bits && j >= fine_end) level_end = std::min(level_end, align_down(j, f_max) + static_cast<std::uint32_t>(f_max));
@@ -719,7 +715,7 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
       // what it finds for this one (same level, inside the span and the
       // box), so the run takes the very same samples without asking again;
       // it stops where any of that may change, and this loop goes on there.
-      if (const std::uint32_t end = level_end(j); end >= j + 2u * static_cast<std::uint32_t>(f)) {
+      if (const std::uint32_t end = same_level_until(j); end >= j + 2u * static_cast<std::uint32_t>(f)) {
         if (run(lv, f, end, std::min(sp.b, ray.t1), p)) return stopped;
         continue;
       }
