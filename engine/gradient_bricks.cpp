@@ -19,11 +19,11 @@ GradientBricks::GradientBricks(const datasets::Volume& v, const octree::Octree& 
   leaves_ = tree.nodes(0);
   const std::int64_t e = leaf_ + 1;
   // The fastest axis, then the other two in order.
-  fastest_ = std::clamp(fastest, 0, 2);
+  fastest = std::clamp(fastest, 0, 2);
   std::int64_t s = 4;
-  strides_[fastest_] = s;
+  strides_[fastest] = s;
   for (int a = 0; a < 3; ++a)
-    if (a != fastest_) strides_[a] = (s *= e);
+    if (a != fastest) strides_[a] = (s *= e);
   brick_floats_ = static_cast<std::size_t>(e * e * e * 4);
   slots_.assign(static_cast<std::size_t>(leaves_.count()), -1);
   std::vector<std::int64_t> visible;

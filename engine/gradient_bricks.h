@@ -47,7 +47,6 @@ class GradientBricks {
     return s < 0 ? nullptr : pool_.data() + static_cast<std::size_t>(s) * brick_floats_;
   }
   std::int64_t stride(int axis) const { return strides_[axis]; }
-  int fastest() const { return fastest_; }
   int leaf() const { return leaf_; }
   int leaf_shift() const { return shift_; }  // log2(leaf), -1 if leaf is not a power of two
   std::size_t bricks() const { return bricks_; }
@@ -55,7 +54,7 @@ class GradientBricks {
   double build_seconds() const { return build_seconds_; }
 
  private:
-  int leaf_ = 8, shift_ = 3, fastest_ = 0;
+  int leaf_ = 8, shift_ = 3;
   std::int64_t strides_[3] = {4, 36, 324};
   datasets::Dims leaves_;
   std::size_t brick_floats_ = 0, bricks_ = 0;

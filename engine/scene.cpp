@@ -298,11 +298,9 @@ inline float specular_power(float x, float n, int whole) {
                                                      BrickRun* run) const {
   if (!lv.bricks) return false;
   const glm::dvec3 u = p * lv.inv_spacing - 0.5;
-  // Inside [1, n - 2] on every axis the six lookups never clamp (and the
-  // negated form sends NaN to the slow path).
-  if (!(run && run->inside) &&
-      !(u.x >= 1.0 && u.y >= 1.0 && u.z >= 1.0 && u.x <= lv.u_hi[0] && u.y <= lv.u_hi[1] && u.z <= lv.u_hi[2]))
-    return false;
+  // Outside the bounds (or NaN) the slow path; a run inside them tested
+  // its ends.
+  if (!(run && run->inside) && !in_brick_bounds(lv, u)) return false;
   const GradientBricks& b = *lv.bricks;
   const std::int64_t ix = static_cast<std::int64_t>(u.x), iy = static_cast<std::int64_t>(u.y),
                      iz = static_cast<std::int64_t>(u.z);
@@ -355,15 +353,6 @@ glm::dvec3 Scene::gradient(const Level& lv, const glm::dvec3& p) const {
 
 bool Scene::classify(int level, const glm::dvec3& p, const glm::dvec3& dir, Sample& s) const {
   return sample(levels_.at(static_cast<std::size_t>(level)), p, dir, s, 0.0);
-}
-
-bool Scene::inside_bricks(const Level& lv, const glm::dvec3& p, const glm::dvec3& q) const {
-  for (const glm::dvec3& e : {p, q}) {
-    const glm::dvec3 u = e * lv.inv_spacing - 0.5;
-    if (!(u.x >= 1.0 && u.y >= 1.0 && u.z >= 1.0 && u.x <= lv.u_hi[0] && u.y <= lv.u_hi[1] && u.z <= lv.u_hi[2]))
-      return false;
-  }
-  return true;
 }
 
 bool Scene::sample(const Level& lv, const glm::dvec3& p, const glm::dvec3& dir, Sample& s, double ratio) const {
@@ -492,10 +481,6 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   const std::uint64_t* bits = fine_bits(state, x, y);
   const std::uint32_t bits_base = bits ? state.fine_base[static_cast<std::size_t>(y) * width() + x] : 0;
   const bool short_walk = hi <= j + 2 * static_cast<std::uint32_t>(f_max);
-  // A short walk whose first and last level-0 sample positions share a
-  // leaf has all its level-0 samples in that leaf (a leaf is a box, each
-  // axis's leaf index is monotone along the ray): one look for all of them
-  // (-1: none, the samples ask one by one).
   // One sample at key j of level lv, at p: composited if visible (an edit's
   // opacity applied); true if the ray stops after it. Both the key-by-key
   // loop and a span's run below take their samples through it.
@@ -535,15 +520,11 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     const bool sampled = sample_at(lv, p, ray.dir, s, lv.opacity_ratio, nullptr);
     return consume(key, s, sampled);
   };
-  // The key below which every key from j on lies at j's level: the end of
-  // the fine front, of j's block of refined-segment bits, or the block
-  // holding the next refinement boundary (as the span jump below finds it).
   // The block of f_max keys holding the nearest refinement boundary past
-  // the block of key `from` (UINT32_MAX: none). Below it every aligned key
-  // is in or out of each refinement as at `from`, so level_at does not
-  // change.
-  auto refinement_block = [&](std::uint32_t from) -> std::uint32_t {
-    const std::uint32_t a = align_down(from, f_max);
+  // the block of key k (UINT32_MAX: none). Below it every aligned key is
+  // in or out of each refinement as k is, so level_at does not change.
+  auto refinement_block = [&](std::uint32_t k) -> std::uint32_t {
+    const std::uint32_t a = align_down(k, f_max);
     std::uint32_t b = UINT32_MAX;
     for (const Refinement* r : mine) {
       if (r->key_lo > a) b = std::min(b, r->key_lo);
@@ -551,14 +532,17 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     }
     return b == UINT32_MAX ? b : align_down(b, f_max);
   };
-  auto same_level_until = [&](std::uint32_t from) -> std::uint32_t {
-    if (from < fine_end) return std::min(hi, fine_end);
+  // The key below which every key from k on lies at k's level: the end of
+  // the fine front, of k's block of refined-segment bits, or the block
+  // holding the next refinement boundary.
+  auto same_level_until = [&](std::uint32_t k) -> std::uint32_t {
+    if (k < fine_end) return std::min(hi, fine_end);
     std::uint32_t e = hi;
     if (bits) {
       const auto F = static_cast<std::uint32_t>(f_max);
-      e = std::min(e, from < bits_base ? bits_base : bits_base + ((from - bits_base) / F + 1u) * F);
+      e = std::min(e, k < bits_base ? bits_base : bits_base + ((k - bits_base) / F + 1u) * F);
     }
-    if (refined) e = std::min(e, refinement_block(from));
+    if (refined) e = std::min(e, refinement_block(k));
     return e;
   };
   // A run of samples at keys j, j + f, ... of level lv below `end` and at t
@@ -572,8 +556,8 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   // samples lets the processor overlap their long chains (a load, the
   // interpolation, the transfer function, a square root and a division),
   // which one sample after another through the whole chain does not: a
-  // third less time per sample. Samples without a brick take sample()'s
-  // own path. A run looks each brick up once, and tests the bricks' bounds
+  // third less time per sample. Samples without a brick (or near a face)
+  // take the six-lookup path, as sample() would. A run looks each brick up once, and tests the bricks' bounds
   // at its ends only when the whole run lies inside them.
   RayEnd stopped{0, true};
   auto run = [&](const Level& lv, int f, std::uint32_t end, double t_end, const glm::dvec3& p) -> bool {
@@ -613,8 +597,9 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
       bool sampled[batch];
       for (int k = 0; k < n; ++k) {
         const float* g = vg[k];
+        const glm::dvec3& pk = at[k];
         sampled[k] = brick[k] ? shade(g[0], [g] { return glm::dvec3(g[1], g[2], g[3]); }, ray.dir, s[k], lv.opacity_ratio)
-                              : sample_at(lv, at[k], ray.dir, s[k], lv.opacity_ratio, nullptr);
+                              : shade(value(lv, pk), [&] { return gradient(lv, pk); }, ray.dir, s[k], lv.opacity_ratio);
       }
       for (int k = 0; k < n; ++k)
         if (consume(keys[k], s[k], sampled[k])) {
@@ -624,6 +609,10 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     }
     return false;
   };
+  // A short walk whose first and last level-0 sample positions share a
+  // leaf has all its level-0 samples in that leaf (a leaf is a box, each
+  // axis's leaf index is monotone along the ray): one look for all of them
+  // (-1: none, the samples ask one by one).
   int short_transparent = -1;
   if (short_walk && levels_[0].tree && j < hi) {
     const octree::Octree& fine_tree = *levels_[0].tree;

@@ -333,10 +333,17 @@ class Scene {
   // Value and gradient at p from the level's bricks (one lookup of 8
   // corners); false when p has no brick or lies within a voxel of a face.
   bool brick_sample(const Level& lv, const glm::dvec3& p, float vg[4], BrickRun* run) const;
-  // True if every point of the segment from p to q has u = p / spacing - 0.5
-  // inside the bricks' bounds [1, u_hi] (u is monotone along a ray in each
-  // axis, rounding included, so its ends decide).
-  bool inside_bricks(const Level& lv, const glm::dvec3& p, const glm::dvec3& q) const;
+  // Whether u = p / spacing - 0.5 lies inside [1, u_hi] on every axis, where
+  // the six lookups never clamp (false for NaN).
+  static bool in_brick_bounds(const Level& lv, const glm::dvec3& u) {
+    return u.x >= 1.0 && u.y >= 1.0 && u.z >= 1.0 && u.x <= lv.u_hi[0] && u.y <= lv.u_hi[1] && u.z <= lv.u_hi[2];
+  }
+  // True if every point of the segment from p to q is in the bricks' bounds
+  // (u is monotone along a ray in each axis, rounding included, so its ends
+  // decide).
+  bool inside_bricks(const Level& lv, const glm::dvec3& p, const glm::dvec3& q) const {
+    return in_brick_bounds(lv, p * lv.inv_spacing - 0.5) && in_brick_bounds(lv, q * lv.inv_spacing - 0.5);
+  }
   void build_bricks(Level& lv);
   int main_axis() const;  // the axis the rays mostly run along (the bricks' fastest)
 
