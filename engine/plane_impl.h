@@ -42,14 +42,17 @@ struct VirtualPlane::Impl {
   // fold_classes gives them); VirtualPlane::scale_pixel and scale_region
   // check the call, scale_region walks the rows.
   virtual void scale_at(int x, int y, const Selection& sel, std::uint64_t folded, double factor, EditStats& st) = 0;
-  // The same over pixels [x0, x1) of row y (the selection's mask, if any,
-  // tested here), each changed pixel appended to `changed`.
-  virtual void scale_row(int y, int x0, int x1, const Selection& sel, std::uint64_t folded, double factor, EditStats& st,
-                         std::vector<PixelChange>& changed) {
-    const std::size_t row = static_cast<std::size_t>(y) * static_cast<std::size_t>(config.width);
-    for (int x = x0; x < x1; ++x)
-      if (!sel.mask || (*sel.mask)[row + static_cast<std::size_t>(x)])
-        edit_noting(x, y, st, changed, [&] { scale_at(x, y, sel, folded, factor, st); });
+  // The same over the pixels [x0, x1) x [y0, y1), row by row (the
+  // selection's mask, if any, tested here), each changed pixel appended to
+  // `changed`. The rectangle is non-empty and inside the plane.
+  virtual void scale_rect(int x0, int y0, int x1, int y1, const Selection& sel, std::uint64_t folded, double factor,
+                          EditStats& st, std::vector<PixelChange>& changed) {
+    for (int y = y0; y < y1; ++y) {
+      const std::size_t row = static_cast<std::size_t>(y) * static_cast<std::size_t>(config.width);
+      for (int x = x0; x < x1; ++x)
+        if (!sel.mask || (*sel.mask)[row + static_cast<std::size_t>(x)])
+          edit_noting(x, y, st, changed, [&] { scale_at(x, y, sel, folded, factor, st); });
+    }
   }
   // Runs edit() on pixel (x, y), which adds to `st`, and lists the pixel in
   // `changed` if it edited a sample or dropped some (st.dropped_from is the

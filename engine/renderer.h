@@ -153,7 +153,12 @@ class Renderer {
   const SceneState& state() const { return state_; }
 
  protected:
-  Renderer(const Scene& scene, SceneState state) : scene_(scene), state_(std::move(state)) {}
+  Renderer(const Scene& scene, SceneState state) : scene_(scene), state_(std::move(state)) {
+    // Room for the edits and refinements that follow: a clone's lists have
+    // no spare capacity, and recording an edit would allocate inside it.
+    state_.edits.reserve(state_.edits.size() + 8);
+    state_.refinements.reserve(state_.refinements.size() + 8);
+  }
   Renderer(const Renderer&) = default;
   // Throws std::invalid_argument for an edit or refinement the scene cannot
   // take (factor not finite or < 0, region outside the image, level not

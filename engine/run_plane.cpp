@@ -491,24 +491,43 @@ class RunPlane final : public VirtualPlane::Impl {
     if (bp && (masks_[index(x, y)] & folded)) scale(bp, sel, folded, ClassWords(sel.classes), factor, st);
   }
 
-  void scale_row(int y, int x0, int x1, const Selection& sel, std::uint64_t folded, double factor, EditStats& st,
-                 std::vector<PixelChange>& changed) override {
-    check_xy(x0, y);
-    check_xy(x1 - 1, y);
-    const std::size_t row = index(0, y);
-    const std::uint8_t* in = sel.mask ? sel.mask->data() + row : nullptr;
-    const std::uint64_t* m = masks_.data() + row;
+  void scale_rect(int x0, int y0, int x1, int y1, const Selection& sel, std::uint64_t folded, double factor,
+                  EditStats& st, std::vector<PixelChange>& changed) override {
+    check_xy(x0, y0);
+    check_xy(x1 - 1, y1 - 1);
+    const std::uint8_t* in = sel.mask ? sel.mask->data() : nullptr;
     const ClassWords words(sel.classes);
-    for (int x = x0; x < x1; ++x) {
-      // O(1) and without touching the pixel's block: no record of a selected class.
-      if (!(m[x] & folded) || (in && !in[x])) continue;
-      if (x + 4 < x1 && (m[x + 4] & folded)) {
-        const Block* ahead = pixels_[row + static_cast<std::size_t>(x) + 4];
-        __builtin_prefetch(ahead);
-        __builtin_prefetch(reinterpret_cast<const char*>(ahead) + 64);
+    // A pixel the selection may touch has its block's first lines fetched
+    // `ahead` pixels before its turn, across the end of a row: an edit out
+    // of cache waits on a block per pixel, and a region a few pixels wide
+    // (Table I's heart) left each row's first pixels without one.
+    constexpr int ahead = 8;
+    int ax = x0, ay = y0;  // the pixel `ahead` places in front
+    const auto fetch_next = [&] {
+      if (ay >= y1) return;
+      const std::size_t p = index(ax, ay);
+      if ((masks_[p] & folded) && (!in || in[p])) {
+        const char* b = reinterpret_cast<const char*>(pixels_[p]);
+        __builtin_prefetch(b);
+        __builtin_prefetch(b + 64);
+        __builtin_prefetch(b + 128);
       }
-      edit_noting(x, y, st, changed,
-                  [&] { scale(pixels_[row + static_cast<std::size_t>(x)], sel, folded, words, factor, st); });
+      if (++ax == x1) {
+        ax = x0;
+        ++ay;
+      }
+    };
+    for (int k = 0; k < ahead; ++k) fetch_next();
+    for (int y = y0; y < y1; ++y) {
+      const std::size_t row = index(0, y);
+      const std::uint64_t* m = masks_.data() + row;
+      for (int x = x0; x < x1; ++x) {
+        fetch_next();
+        // O(1) and without touching the pixel's block: no record of a selected class.
+        if (!(m[x] & folded) || (in && !in[row + static_cast<std::size_t>(x)])) continue;
+        edit_noting(x, y, st, changed,
+                    [&] { scale(pixels_[row + static_cast<std::size_t>(x)], sel, folded, words, factor, st); });
+      }
     }
   }
 

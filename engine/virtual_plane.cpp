@@ -1124,7 +1124,7 @@ EditStats VirtualPlane::scale_opacity(const Selection& sel, double factor) {
     if (p.reopened) st.continuations.push_back({p.x, p.y, cells_per_pixel() - impl_->filled(p.x, p.y)});
   return st;
 }
-// Both implementations edit row by row (Impl::scale_row); the checks, the
+// Both implementations edit row by row (Impl::scale_rect); the checks, the
 // rectangle and the mask's size are here, once.
 EditStats VirtualPlane::scale_region(const Selection& sel, double factor, std::vector<PixelChange>& changed) {
   EditStats st;
@@ -1136,8 +1136,7 @@ EditStats VirtualPlane::scale_region(const Selection& sel, double factor, std::v
   const int x0 = std::max(sel.x0, 0), y0 = std::max(sel.y0, 0);
   const int x1 = std::min(sel.x1, c.width), y1 = std::min(sel.y1, c.height);
   // The rows resolve the pixels they edit (Impl::edit_noting).
-  if (x0 < x1)
-    for (int y = y0; y < y1; ++y) impl_->scale_row(y, x0, x1, sel, folded, factor, st, changed);
+  if (x0 < x1 && y0 < y1) impl_->scale_rect(x0, y0, x1, y1, sel, folded, factor, st, changed);
   return st;
 }
 EditStats VirtualPlane::scale_pixel(int x, int y, const Selection& sel, double factor) {

@@ -87,7 +87,10 @@ class VpRenderer final : public Renderer {
                band.y0 = ya;
                band.y1 = yb;
                c.cells_written += plane_->scale_region(band, e.factor, changed).cells_written;
-               for (const PixelChange& p : changed) {
+               for (std::size_t i = 0; i < changed.size(); ++i) {
+                 const PixelChange& p = changed[i];
+                 // A pixel's ray end is out of cache after a large band.
+                 if (i + 8 < changed.size()) __builtin_prefetch(&ends_[index(changed[i + 8].x, changed[i + 8].y)]);
                  RayEnd& end = ends_[index(p.x, p.y)];
                  if (p.dropped_from != UINT32_MAX) note_dropped(p.dropped_from, end);
                  if (!p.edited) continue;
