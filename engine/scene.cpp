@@ -398,6 +398,23 @@ namespace {
 // Where a march's samples go: a list, or straight into an exact compositor
 // (the exact renderer: no list, no second pass). A list for the virtual
 // plane multiplies the transmittance as the plane does.
+// An edit as a walk tests it at every sample: OpacityEdit::selects_sample
+// and apply, the classes as four words (all ones for "every class").
+struct EditTest {
+  std::uint64_t words[4];
+  std::uint32_t key_lo, key_hi;
+  double factor;
+  explicit EditTest(const OpacityEdit& e) : key_lo(e.key_lo), key_hi(e.key_hi), factor(e.factor) {
+    static const std::bitset<256> word(~std::uint64_t(0));
+    for (int k = 0; k < 4; ++k)
+      words[k] = e.classes.none() ? ~std::uint64_t(0) : ((e.classes >> (64 * k)) & word).to_ullong();
+  }
+  bool selects(std::uint8_t class_id, std::uint32_t key) const {
+    return key >= key_lo && key < key_hi && ((words[class_id >> 6] >> (class_id & 63)) & 1);
+  }
+  double apply(double o) const { return static_cast<float>(std::min(1.0, factor * o)); }
+};
+
 struct ListSink {
   std::vector<Sample>& out;
   bool plane = false;
@@ -441,11 +458,14 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     if (r.region.contains(x, y, width())) mine.push_back(&r);
   const bool refined = !mine.empty();
   // Likewise the edits whose region covers it, in order: a sample then
-  // tests only their classes and depth keys (edited_opacity's result).
-  thread_local std::vector<const OpacityEdit*> my_edits;
+  // tests only their classes and depth keys (edited_opacity's result),
+  // the classes as four words (std::bitset's none() and test() were a
+  // fifth of a Table I refinement's walk, whose pixels all lie under two
+  // edits).
+  thread_local std::vector<EditTest> my_edits;
   my_edits.clear();
   for (const OpacityEdit& e : state.edits)
-    if (e.region.contains(x, y, width())) my_edits.push_back(&e);
+    if (e.region.contains(x, y, width())) my_edits.emplace_back(e);
   using Span = octree::Octree::RayCursor::Span;
   // One cursor per level, made when the walk first needs it (a walk of a
   // refined segment or two needs one at most, and making all 17 up front
@@ -490,8 +510,8 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
     if (sampled) {
       s.id = key;
       double o = static_cast<float>(sanitize_opacity(s.opacity));
-      for (const OpacityEdit* e : my_edits)
-        if (e->selects_sample(s.class_id, key)) o = e->apply(o);
+      for (const EditTest& e : my_edits)
+        if (e.selects(s.class_id, key)) o = e.apply(o);
       s.opacity = o;
       visible = s.opacity > 0.0;
     }
