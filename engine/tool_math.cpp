@@ -5,25 +5,43 @@
 #include <bit>
 #include <cstdint>
 #include <limits>
+#include <map>
+#include <mutex>
 
 namespace vplane::engine {
 
-CarryTable::CarryTable(int cells) : n_(cells), u_(static_cast<std::size_t>(cells)) {
+namespace {
+
+// u_ of CarryTable(n): N bisections over the doubles (42 us at N = 64, 153
+// at 256), made once per N for the process: a plane is made per render
+// and per clone, and its table was inside the timed first render.
+std::vector<double> thresholds(int n) {
+  static std::mutex mutex;
+  static std::map<int, std::vector<double>> made;
+  std::lock_guard<std::mutex> lock(mutex);
+  auto it = made.find(n);
+  if (it != made.end()) return it->second;
+  std::vector<double> u(static_cast<std::size_t>(std::max(n, 0)));
   const auto bits = [](double d) { return std::bit_cast<std::uint64_t>(d); };
-  for (int k = 1; k <= n_; ++k) {
+  for (int k = 1; k <= n; ++k) {
     // Non-negative doubles order like their bit patterns; carry_filled(0) =
     // N >= k and carry_filled(1) = 0 < k.
     std::uint64_t lo = bits(0.0), hi = bits(1.0);
     while (hi - lo > 1) {
       const std::uint64_t mid = lo + (hi - lo) / 2;
-      if (carry_filled(std::bit_cast<double>(mid), n_) >= k)
+      if (carry_filled(std::bit_cast<double>(mid), n) >= k)
         lo = mid;
       else
         hi = mid;
     }
-    u_[static_cast<std::size_t>(k - 1)] = std::bit_cast<double>(lo);
+    u[static_cast<std::size_t>(k - 1)] = std::bit_cast<double>(lo);
   }
+  return made.emplace(n, std::move(u)).first->second;
 }
+
+}  // namespace
+
+CarryTable::CarryTable(int cells) : n_(cells), u_(thresholds(cells)) {}
 
 int CarryTable::count(double t) const {
   if (!(t < 1.0)) return 0;
