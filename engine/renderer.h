@@ -154,12 +154,14 @@ class Renderer {
 
  protected:
   Renderer(const Scene& scene, SceneState state) : scene_(scene), state_(std::move(state)) {
-    // Room for the edits and refinements that follow: a clone's lists have
-    // no spare capacity, and recording an edit would allocate inside it.
+    // Room for the edits and refinements that follow: a copied list has no
+    // spare capacity, and recording an edit would allocate inside it.
     state_.edits.reserve(state_.edits.size() + 8);
     state_.refinements.reserve(state_.refinements.size() + 8);
   }
-  Renderer(const Renderer&) = default;
+  // Every method's clone, made by copying or through the constructor
+  // above, gets that room.
+  Renderer(const Renderer& o) : Renderer(o.scene_, o.state_) {}
   // Throws std::invalid_argument for an edit or refinement the scene cannot
   // take (factor not finite or < 0, region outside the image, level not
   // finer than the base).
