@@ -305,23 +305,6 @@ static_assert(sizeof(Block) % alignof(double) == 0 && sizeof(SampleRecord) % ali
 
 inline std::uint64_t class_bit(std::uint8_t c) { return std::uint64_t(1) << (c & 63); }
 
-// A selection's classes as four words, made once per call or row: the test
-// per record is a shift and a mask, no branch (an MRI's classes alternate
-// along a ray, and a branch on them mispredicted on every change).
-struct ClassWords {
-  std::uint64_t w[4];
-  explicit ClassWords(const std::bitset<256>& classes) {
-    if (classes.none()) {
-      w[0] = w[1] = w[2] = w[3] = ~std::uint64_t(0);
-      return;
-    }
-    static const std::bitset<256> word(~std::uint64_t(0));
-    for (int k = 0; k < 4; ++k) w[k] = ((classes >> (64 * k)) & word).to_ullong();
-  }
-  bool takes(std::uint8_t c) const { return (w[c >> 6] >> (c & 63)) & 1; }
-};
-
-
 // Positions [p0, max(old end, new end)) whose owner differs between an old
 // and a new list of runs (depth key, end), ends non-decreasing from p0.
 struct Run {

@@ -2,6 +2,7 @@
 // receive, front to back.
 #pragma once
 
+#include <bitset>
 #include <cmath>
 #include <cstdint>
 
@@ -75,5 +76,23 @@ inline void quantize_rgb(const glm::vec3& c, std::uint8_t out[3]) {
   out[2] = quantize_channel(c.b);
 #endif
 }
+
+// A set of classes (none = every class) as four words, made once per edit,
+// call or row: the test per sample or record is a shift and a mask, no
+// branch (an MRI's classes alternate along a ray, and a branch on them
+// mispredicted on every change; std::bitset's none() and test() per sample
+// were a fifth of a Table I refinement's walk).
+struct ClassWords {
+  std::uint64_t w[4];
+  explicit ClassWords(const std::bitset<256>& classes) {
+    if (classes.none()) {
+      w[0] = w[1] = w[2] = w[3] = ~std::uint64_t(0);
+      return;
+    }
+    static const std::bitset<256> word(~std::uint64_t(0));
+    for (int k = 0; k < 4; ++k) w[k] = ((classes >> (64 * k)) & word).to_ullong();
+  }
+  bool takes(std::uint8_t c) const { return (w[c >> 6] >> (c & 63)) & 1; }
+};
 
 }  // namespace vplane::engine

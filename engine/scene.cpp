@@ -395,26 +395,20 @@ template <class Gradient>
 
 namespace {
 
+// An edit as a walk tests it at every sample: OpacityEdit::selects_sample
+// with the classes as words.
+struct EditTest {
+  const OpacityEdit* edit;
+  ClassWords classes;
+  explicit EditTest(const OpacityEdit& e) : edit(&e), classes(e.classes) {}
+  bool selects(std::uint8_t class_id, std::uint32_t key) const {
+    return key >= edit->key_lo && key < edit->key_hi && classes.takes(class_id);
+  }
+};
+
 // Where a march's samples go: a list, or straight into an exact compositor
 // (the exact renderer: no list, no second pass). A list for the virtual
 // plane multiplies the transmittance as the plane does.
-// An edit as a walk tests it at every sample: OpacityEdit::selects_sample
-// and apply, the classes as four words (all ones for "every class").
-struct EditTest {
-  std::uint64_t words[4];
-  std::uint32_t key_lo, key_hi;
-  double factor;
-  explicit EditTest(const OpacityEdit& e) : key_lo(e.key_lo), key_hi(e.key_hi), factor(e.factor) {
-    static const std::bitset<256> word(~std::uint64_t(0));
-    for (int k = 0; k < 4; ++k)
-      words[k] = e.classes.none() ? ~std::uint64_t(0) : ((e.classes >> (64 * k)) & word).to_ullong();
-  }
-  bool selects(std::uint8_t class_id, std::uint32_t key) const {
-    return key >= key_lo && key < key_hi && ((words[class_id >> 6] >> (class_id & 63)) & 1);
-  }
-  double apply(double o) const { return static_cast<float>(std::min(1.0, factor * o)); }
-};
-
 struct ListSink {
   std::vector<Sample>& out;
   bool plane = false;
@@ -459,9 +453,7 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
   const bool refined = !mine.empty();
   // Likewise the edits whose region covers it, in order: a sample then
   // tests only their classes and depth keys (edited_opacity's result),
-  // the classes as four words (std::bitset's none() and test() were a
-  // fifth of a Table I refinement's walk, whose pixels all lie under two
-  // edits).
+  // the classes as words (ClassWords).
   thread_local std::vector<EditTest> my_edits;
   my_edits.clear();
   for (const OpacityEdit& e : state.edits)
@@ -511,7 +503,7 @@ RayEnd Scene::march(const SceneState& state, int x, int y, std::uint32_t from, s
       s.id = key;
       double o = static_cast<float>(sanitize_opacity(s.opacity));
       for (const EditTest& e : my_edits)
-        if (e.selects(s.class_id, key)) o = e.apply(o);
+        if (e.selects(s.class_id, key)) o = e.edit->apply(o);
       s.opacity = o;
       visible = s.opacity > 0.0;
     }
