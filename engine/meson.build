@@ -15,6 +15,7 @@ engine_sources = files(
   'progressive.cpp',
   'splat.cpp',
   'splat_renderer.cpp',
+  'threads.cpp',
 )
 engine_lib = static_library('vplane_engine', engine_sources,
   include_directories : top_inc,

@@ -36,6 +36,7 @@
 #include "datasets/phantom.h"
 #include "datasets/transfer_function.h"
 #include "datasets/volume_io.h"
+#include "engine/threads.h"
 #include "harness/commands.h"
 #include "harness/image_io.h"
 #include "harness/interrupt.h"
@@ -103,6 +104,10 @@ class Worker {
     posix_spawn_file_actions_adddup2(&fa, out[1], 1);
     for (int fd : {in[0], in[1], out[0], out[1]}) posix_spawn_file_actions_addclose(&fa, fd);
     std::vector<std::string> argv{"xvfb-run", "-a", python, script};
+    // Our threads are pinned one per CPU (engine/threads.h), and a child
+    // inherits the spawning thread's single CPU: VTK gets every CPU back.
+    if (const std::string cpus = engine::cpus_before_pinning(); !cpus.empty())
+      argv.insert(argv.begin(), {"taskset", "-c", cpus});
     std::vector<char*> a;
     for (auto& s : argv) a.push_back(s.data());
     a.push_back(nullptr);
@@ -114,7 +119,7 @@ class Worker {
     from_ = out[0];
     if (rc != 0) {
       pid_ = -1;
-      throw std::runtime_error(std::string("peer: cannot start xvfb-run: ") + std::strerror(rc));
+      throw std::runtime_error("peer: cannot start " + argv[0] + ": " + std::strerror(rc));
     }
   }
   Worker(const Worker&) = delete;

@@ -1,11 +1,13 @@
 // vplane: the command-line tool. Dispatches to one subcommand; bad input ends
 // in one error line on stderr and a non-zero exit, never a crash.
 #include <cstdio>
+#include <cstdlib>
 #include <exception>
 #include <string>
 #include <vector>
 
 #include "datasets/error.h"
+#include "engine/threads.h"
 #include "harness/commands.h"
 #include "harness/interrupt.h"
 #include "viewer/server.h"
@@ -60,6 +62,9 @@ int main(int argc, char** argv) {
   if (argc < 2) return usage(stderr);
   const std::string name = argv[1];
   if (name == "help" || name == "--help" || name == "-h") return usage(stdout);
+  // One thread per CPU for every timing (engine/threads.h);
+  // VPLANE_PIN_THREADS=0 lets them float.
+  if (const char* pin = std::getenv("VPLANE_PIN_THREADS"); !pin || std::string(pin) != "0") vplane::engine::pin_threads();
   for (const auto& e : entries) {
     if (name != e.name) continue;
     try {

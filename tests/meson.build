@@ -11,6 +11,8 @@ test_modules = {
   'renderers' : {'sources' : files('test_renderers.cpp'), 'deps' : [engine_dep]},
   'progressive' : {'sources' : files('test_progressive.cpp'), 'deps' : [engine_dep]},
   'splat' : {'sources' : files('test_splat.cpp'), 'deps' : [engine_dep]},
+  # Pinning is for the whole process: its own executable.
+  'threads' : {'sources' : files('test_threads.cpp'), 'deps' : [engine_dep]},
   'octree' : {'sources' : files('test_octree.cpp'), 'deps' : [octree_dep]},
   # Harness pieces behind every published number.
   'harness' : {'sources' : files('test_harness.cpp'), 'deps' : [harness_dep]},
