@@ -364,29 +364,45 @@ FrontBound FrontBounder::bound(const Renderer& renderer, int x, int y, bool skip
 // (their error is at most this much); the bound's rounds take them.
 constexpr double estimate_floor = 1e-3;
 
-void FrontBounder::estimates(const Renderer& renderer, int x, int y, bool skip_homogeneous, const SegmentEstimator& est,
-                             std::vector<SegmentEstimate>& out) const {
+FrontBounder::Start FrontBounder::start(const Renderer& renderer, int x, int y, const SegmentEstimator& est) const {
   const Scene& scene = scene_;
   const SceneState& st = renderer.state();
-  const Ray ray = scene.camera().ray(x, y);
-  if (!ray.hits()) return;
+  Start s;
+  s.ray = scene.camera().ray(x, y);
+  if (!s.ray.hits()) return s;
   const int level = scene.pixel_level(st, x, y);
-  const octree::Octree* fine = scene.tree(0);
-  const octree::Octree* coarse = scene.tree(level);
-  if (level == 0 || level != level_ || !fine || !coarse) return;
-  const auto f = static_cast<std::uint32_t>(scene.factor(level));
+  if (level == 0 || level != level_ || !scene.tree(0) || !scene.tree(level)) return s;
+  s.f = static_cast<std::uint32_t>(scene.factor(level));
   const double step = scene.step_world();
-  const bool edited = !st.edits.empty();
-  const datasets::Dims dc = coarse->nodes(0), df = fine->nodes(0);
   const std::uint32_t front = scene.fine_until(st, x, y);
-  const bool bits = !st.fine_bits.empty();
   // The estimated fine transmittance in front of each segment, from the
   // structure's own at the front.
-  double t = renderer.transmittance_before(x, y, front);
-  thread_local std::vector<Renderer::Contribution> cs;
-  if (!renderer.contributions(x, y, cs)) cs.clear();
+  s.t = renderer.transmittance_before(x, y, front);
+  s.cells = est.ray_cells(s.ray.origin, s.ray.dir, step);
+  const double first = std::max(0.0, std::floor(s.ray.t0 / step));
+  s.k0 = std::max(front, static_cast<std::uint32_t>(first) / s.f * s.f);
+  s.ok = true;
+  return s;
+}
+
+bool FrontBounder::shares(const Start& a, const Start& b, const SegmentEstimator& est) const {
+  // The walk reads the ray's direction and extent (keys_in_box, the
+  // octree's spans), its start and the cells; the origin only through the
+  // cells and the spans, and cells nest in the level-0 leaves where the
+  // walk jumps (walk_cells), so one column of cells is one of leaves.
+  return a.ok && b.ok && a.ray.dir == b.ray.dir && a.ray.t0 == b.ray.t0 && a.ray.t1 == b.ray.t1 && a.k0 == b.k0 &&
+         a.f == b.f && a.t == b.t && est.same_cells(a.cells, b.cells);
+}
+
+void FrontBounder::walk_cells(const Start& s, std::span<const std::uint32_t> stored, const SegmentEstimator& est,
+                              std::vector<Visit>& out) const {
+  out.clear();
+  const octree::Octree* fine = scene_.tree(0);
+  const Ray& ray = s.ray;
+  const std::uint32_t f = s.f;
+  const double step = scene_.step_world();
+  double t = s.t;
   std::size_t ci = 0;
-  const SegmentEstimator::RayCells cells = est.ray_cells(ray.origin, ray.dir, step);
   // Empty space: where the level-0 octree is transparent the cells hold
   // nothing (when cells nest in leaves, as the estimator's means assume),
   // and a segment there without a stored sample has nothing to change; the
@@ -394,16 +410,14 @@ void FrontBounder::estimates(const Renderer& renderer, int x, int y, bool skip_h
   const bool jumps = fine->leaf() % est.cell_side() == 0;
   octree::Octree::RayCursor cur(*fine, ray.origin, ray.dir);
   octree::Octree::RayCursor::Span sf{-1.0, -1.0};
-  const double first = std::max(0.0, std::floor(ray.t0 / step));
-  for (std::uint32_t k = std::max(front, static_cast<std::uint32_t>(first) / f * f); double(k) * step < ray.t1 && t >= estimate_floor;
-       k += f) {
-    while (ci < cs.size() && cs[ci].key < k) ++ci;
+  for (std::uint32_t k = s.k0; double(k) * step < ray.t1 && t >= estimate_floor; k += f) {
+    while (ci < stored.size() && stored[ci] < k) ++ci;
     if (jumps) {
       const double first_t = std::max(ray.t0, (double(k) + 0.5) * step);
       const double last_t = (double(k + f) - 0.5) * step;
       if (first_t >= sf.b) sf = cur.next(first_t, last_t);
-      if (sf.a > last_t && (ci == cs.size() || cs[ci].key >= k + f)) {
-        std::uint32_t to = ci < cs.size() ? cs[ci].key / f * f : UINT32_MAX;
+      if (sf.a > last_t && (ci == stored.size() || stored[ci] >= k + f)) {
+        std::uint32_t to = ci < stored.size() ? stored[ci] / f * f : UINT32_MAX;
         if (std::isfinite(sf.a) && sf.a < ray.t1)
           to = std::min(to, static_cast<std::uint32_t>(std::min(std::floor(sf.a / step), double(UINT32_MAX - f))) / f * f);
         if (to == UINT32_MAX) break;  // nothing visible nor stored behind
@@ -415,36 +429,125 @@ void FrontBounder::estimates(const Renderer& renderer, int x, int y, bool skip_h
     }
     const auto [i0, i1, n_in] = keys_in_box(ray, step, k, f);
     int visible = 0;
-    const glm::dvec4 expect = n_in > 0 ? glm::dvec4(est.composite(cells, i0, i1, visible)) : glm::dvec4(0.0);
-    const double t_here = t;
+    const glm::dvec4 expect = n_in > 0 ? glm::dvec4(est.composite(s.cells, i0, i1, visible)) : glm::dvec4(0.0);
+    out.push_back({k, i0, i1, n_in, visible, expect, t});
     t *= 1.0 - expect.a;
+  }
+}
+
+void FrontBounder::score(const Renderer& renderer, int x, int y, const Start& s, std::span<const Visit> visits,
+                         std::span<const Renderer::Contribution> cs, bool skip_homogeneous,
+                         std::vector<SegmentEstimate>& out) const {
+  const Scene& scene = scene_;
+  const SceneState& st = renderer.state();
+  const octree::Octree* fine = scene.tree(0);
+  const octree::Octree* coarse = scene.tree(level_);
+  const datasets::Dims dc = coarse->nodes(0), df = fine->nodes(0);
+  const Ray& ray = s.ray;
+  const std::uint32_t f = s.f;
+  const double step = scene.step_world();
+  const bool edited = !st.edits.empty();
+  const bool bits = !st.fine_bits.empty();
+  std::size_t ci = 0;
+  for (const Visit& v : visits) {
+    const std::uint32_t k = v.k;
+    while (ci < cs.size() && cs[ci].key < k) ++ci;
     if (bits && scene.fine_at(st, x, y, k)) continue;  // already at level 0
-    // Against the stored coarse sample (none: transparent there).
+    // Against the stored coarse sample (none: transparent there). Where
+    // this pixel's own walk would have jumped (a walk shared with pixels
+    // that store samples there), the cells are empty and it stores none:
+    // e = 0, as if jumped.
     glm::dvec4 stored(0.0);
     if (ci < cs.size() && cs[ci].key == k) {
       const double a = cs[ci].opacity;
       stored = glm::dvec4(a * cs[ci].rgb[0] / 255.0, a * cs[ci].rgb[1] / 255.0, a * cs[ci].rgb[2] / 255.0, a);
     }
-    const glm::dvec4 diff = glm::abs(expect - stored);
-    const double e = t_here * std::max({diff.r, diff.g, diff.b, diff.a});
+    const glm::dvec4 diff = glm::abs(v.expect - stored);
+    const double e = v.t_here * std::max({diff.r, diff.g, diff.b, diff.a});
     if (!(e > 1e-6)) continue;
-    // Never a segment the bound proves homogeneous (FrontBound).
+    // Never a segment the bound proves homogeneous (FrontBound), on this
+    // pixel's own ray.
     const double tc = (double(k) + 0.5 * f) * step;
     const bool coarse_in = tc >= ray.t0 && tc < ray.t1;
-    if (skip_homogeneous && !edited && n_in == f && coarse_in) {
+    if (skip_homogeneous && !edited && v.n_in == f && coarse_in) {
       // A homogeneous segment reads one value in every leaf: a first leaf
       // of a range settles most of them.
-      const octree::NodeRef n0 = fine->leaf_at(ray.origin + ray.dir * ((double(i0) + 0.5) * step));
+      const octree::NodeRef n0 = fine->leaf_at(ray.origin + ray.dir * ((double(v.i0) + 0.5) * step));
       const Leaf& l0 = fine_[leaf_index(df, n0)];
       if (!l0.unknown && l0.lo == l0.hi && l0.constant) {
         Reach rf, rc;
-        reach(*fine, fine_, ray, step, i0, i1, n0, fine->leaf_at(ray.origin + ray.dir * ((double(i1) + 0.5) * step)), rf);
+        reach(*fine, fine_, ray, step, v.i0, v.i1, n0, fine->leaf_at(ray.origin + ray.dir * ((double(v.i1) + 0.5) * step)), rf);
         rc.add(coarse_[leaf_index(dc, coarse->leaf_at(ray.origin + ray.dir * tc))]);
         if (homogeneous_ranges(rf, rc)) continue;
       }
     }
-    out.push_back({k, static_cast<float>(e), static_cast<float>(std::max(1, visible))});
+    out.push_back({k, static_cast<float>(e), static_cast<float>(std::max(1, v.visible))});
   }
+}
+
+void FrontBounder::estimates(const Renderer& renderer, int x, int y, bool skip_homogeneous, const SegmentEstimator& est,
+                             std::vector<SegmentEstimate>& out) const {
+  const Start s = start(renderer, x, y, est);
+  if (!s.ok) return;
+  thread_local std::vector<Renderer::Contribution> cs;
+  thread_local std::vector<std::uint32_t> keys;
+  thread_local std::vector<Visit> visits;
+  if (!renderer.contributions(x, y, cs)) cs.clear();
+  keys.clear();
+  for (const auto& c : cs) keys.push_back(c.key);
+  walk_cells(s, keys, est, visits);
+  score(renderer, x, y, s, visits, cs, skip_homogeneous, out);
+}
+
+std::size_t FrontBounder::estimates(const Renderer& renderer, std::span<const std::uint32_t> pixels,
+                                    bool skip_homogeneous, const SegmentEstimator& est,
+                                    std::vector<std::vector<SegmentEstimate>>& outs) const {
+  const auto w = static_cast<std::uint32_t>(scene_.width());
+  const std::size_t n = pixels.size();
+  outs.resize(n);
+  for (auto& o : outs) o.clear();
+  thread_local std::vector<Start> starts;
+  thread_local std::vector<std::vector<Renderer::Contribution>> cs;
+  thread_local std::vector<std::uint32_t> keys, group;
+  thread_local std::vector<Visit> visits;
+  thread_local std::vector<char> done;
+  starts.resize(n);
+  if (cs.size() < n) cs.resize(n);
+  done.assign(n, 0);
+  for (std::size_t i = 0; i < n; ++i) {
+    const int x = static_cast<int>(pixels[i] % w), y = static_cast<int>(pixels[i] / w);
+    starts[i] = start(renderer, x, y, est);
+    if (!starts[i].ok) {
+      done[i] = 1;
+      continue;
+    }
+    if (!renderer.contributions(x, y, cs[i])) cs[i].clear();
+  }
+  // Each pixel not yet done leads a group of those after it that share its
+  // walk: one walk over the union of their stored keys.
+  std::size_t walks = 0;
+  for (std::size_t i = 0; i < n; ++i) {
+    if (done[i]) continue;
+    group.clear();
+    for (std::size_t j = i; j < n; ++j)
+      if (!done[j] && (j == i || shares(starts[i], starts[j], est))) {
+        group.push_back(static_cast<std::uint32_t>(j));
+        done[j] = 1;
+      }
+    keys.clear();
+    for (std::uint32_t j : group)
+      for (const auto& c : cs[j]) keys.push_back(c.key);
+    if (group.size() > 1) {
+      std::sort(keys.begin(), keys.end());
+      keys.erase(std::unique(keys.begin(), keys.end()), keys.end());
+    }
+    walk_cells(starts[i], keys, est, visits);
+    ++walks;
+    for (std::uint32_t j : group)
+      score(renderer, static_cast<int>(pixels[j] % w), static_cast<int>(pixels[j] / w), starts[j], visits, cs[j],
+            skip_homogeneous, outs[j]);
+  }
+  return walks;
 }
 
 std::uint32_t FrontBounder::until(const Renderer& renderer, int x, int y, const FrontBound& fb, double tau) const {
@@ -665,20 +768,33 @@ ProgressiveResult run_progressive(Renderer& renderer, const ProgressiveOptions& 
         std::uint32_t pixel, key;
         float error, cost;
       };
-      std::vector<std::vector<Candidate>> chunks((covered.size() + 63) / 64);
-      {
-        const SegmentEstimator est(scene);
-        tbb::parallel_for(std::size_t(0), chunks.size(), [&](std::size_t c) {
-          std::vector<SegmentEstimate> out;
-          for (std::size_t i = c * 64; i < std::min(covered.size(), c * 64 + 64); ++i) {
-            const std::uint32_t p = covered[i];
-            out.clear();
-            bounder.estimates(renderer, static_cast<int>(p % static_cast<std::uint32_t>(w)),
-                              static_cast<int>(p / static_cast<std::uint32_t>(w)), options.skip_homogeneous, est, out);
-            for (const SegmentEstimate& e : out) chunks[c].push_back({p, e.key, e.error, e.cost});
+      // Bands of one cell's rows, in groups of one cell's columns, each
+      // group's pixels sharing the walk of the estimator's cells where
+      // their rays allow (FrontBounder::estimates); a band's candidates by
+      // row, a row's by column, so that the bands in order give them in
+      // pixel order.
+      const SegmentEstimator est(scene);
+      const int side = est.cell_side();
+      std::vector<std::vector<Candidate>> chunks(static_cast<std::size_t>((h + side - 1) / side));
+      tbb::parallel_for(std::size_t(0), chunks.size(), [&](std::size_t band) {
+        const int y0 = static_cast<int>(band) * side, y1 = std::min(h, y0 + side);
+        std::vector<std::vector<Candidate>> rows(static_cast<std::size_t>(y1 - y0));
+        std::vector<std::uint32_t> group;
+        std::vector<std::vector<SegmentEstimate>> outs;
+        for (int x0 = 0; x0 < w; x0 += side) {
+          group.clear();
+          for (int y = y0; y < y1; ++y)
+            for (int x = x0; x < std::min(w, x0 + side); ++x)
+              if (scene.covers(x, y)) group.push_back(static_cast<std::uint32_t>(y * w + x));
+          if (group.empty()) continue;
+          bounder.estimates(renderer, group, options.skip_homogeneous, est, outs);
+          for (std::size_t i = 0; i < group.size(); ++i) {
+            auto& row = rows[static_cast<std::size_t>(static_cast<int>(group[i] / static_cast<std::uint32_t>(w)) - y0)];
+            for (const SegmentEstimate& e : outs[i]) row.push_back({group[i], e.key, e.error, e.cost});
           }
-        });
-      }
+        }
+        for (auto& row : rows) chunks[band].insert(chunks[band].end(), row.begin(), row.end());
+      });
       // Buckets of an octave of error per sample: an order as good as a
       // sort for batches this size, in O(candidates) (at scale 4 there are
       // millions).

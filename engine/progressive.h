@@ -29,6 +29,7 @@
 #include <functional>
 #include <limits>
 #include <optional>
+#include <span>
 #include <string>
 #include <vector>
 
@@ -243,8 +244,20 @@ class SegmentEstimator {
   }
   // Voxels a cell has a side.
   int cell_side() const { return 1 << shift_; }
+  // Whether composite() gives the same for a and b at every key range: the
+  // same steps along every axis, the same start along those the rays move
+  // on, the same cell along the others (parallel rays along an axis that
+  // share a column of cells).
+  bool same_cells(const RayCells& a, const RayCells& b) const {
+    for (int x = 0; x < 3; ++x) {
+      if (a.du[x] != b.du[x] || a.inv[x] != b.inv[x]) return false;
+      if (a.du[x] != 0.0 ? a.u0[x] != b.u0[x] : cell(a.u0[x], x) != cell(b.u0[x], x)) return false;
+    }
+    return true;
+  }
 
  private:
+  std::int64_t cell(double u, int a) const { return static_cast<std::int64_t>(std::clamp(u, 0.0, hi_[a])) >> shift_; }
   int shift_;  // cells of 2^shift_ voxels a side
   std::int64_t cells_[3];
   double hi_[3];  // the last voxel index per axis
@@ -285,8 +298,34 @@ class FrontBounder {
   // estimated error exceeds 1e-6, none the bound proves homogeneous.
   void estimates(const Renderer& renderer, int x, int y, bool skip_homogeneous, const SegmentEstimator& est,
                  std::vector<SegmentEstimate>& out) const;
+  // The same for a group of pixels (indices y * width + x), into outs[i]
+  // for pixels[i]: pixels whose rays meet the estimator's cells alike
+  // (SegmentEstimator::same_cells: parallel rays along an axis in one
+  // column of cells) and start alike share one walk of the cells, then each
+  // pixel's stored samples are scored against it. What each pixel gets is
+  // what estimates() gives it alone, bit for bit; the walk, its expected
+  // composites and its jumps over empty space are made once per group
+  // (a 4 x 4 group at 4-voxel cells: 16 times fewer). Returns the walks made.
+  std::size_t estimates(const Renderer& renderer, std::span<const std::uint32_t> pixels, bool skip_homogeneous,
+                        const SegmentEstimator& est, std::vector<std::vector<SegmentEstimate>>& outs) const;
   // The front for threshold tau of a pixel whose bound is fb (no walk).
   std::uint32_t until(const Renderer& renderer, int x, int y, const FrontBound& fb, double tau) const;
+  // Where a pixel's walk of the cells starts (ok: it has one).
+  struct Start {
+    Ray ray;
+    SegmentEstimator::RayCells cells{};
+    std::uint32_t k0 = 0, f = 0;  // the first segment's key, keys a segment
+    double t = 0.0;               // the structure's transmittance at the front
+    bool ok = false;
+  };
+  // A segment the walk visits, with what its fine samples are expected to
+  // composite to and the expected transmittance in front of it.
+  struct Visit {
+    std::uint32_t k, i0, i1, n_in;  // keys_in_box
+    int visible;
+    glm::dvec4 expect;
+    double t_here;
+  };
   struct Leaf {
     float lo, hi;             // sampled value range
     bool unknown, constant;   // a non-finite voxel; one opacity and colour
@@ -296,6 +335,17 @@ class FrontBounder {
   };
 
  private:
+  Start start(const Renderer& renderer, int x, int y, const SegmentEstimator& est) const;
+  bool shares(const Start& a, const Start& b, const SegmentEstimator& est) const;
+  // The segments from s.k0 on while the expected transmittance is at least
+  // the floor, jumping empty space up to the next of `stored` (ascending keys
+  // of the stored coarse samples of every pixel sharing the walk).
+  void walk_cells(const Start& s, std::span<const std::uint32_t> stored, const SegmentEstimator& est,
+                  std::vector<Visit>& out) const;
+  // Pixel (x, y)'s estimates from a walk it shares, against its own stored
+  // samples `cs`.
+  void score(const Renderer& renderer, int x, int y, const Start& s, std::span<const Visit> visits,
+             std::span<const Renderer::Contribution> cs, bool skip_homogeneous, std::vector<SegmentEstimate>& out) const;
   const Scene& scene_;
   int level_;
   std::vector<Leaf> fine_, coarse_;  // level 0 and level_, by leaf index

@@ -752,6 +752,84 @@ TEST(ProgressiveSegments, EstimatorCompositeEqualsItsCellsSampleBySample) {
   EXPECT_GT(visible_total, 500);
 }
 
+// The estimates of a group of pixels, which share one walk of the cells
+// where their rays meet the cells alike, against each pixel's own walk:
+// the same segments, errors and costs, bit for bit, for every method that
+// keeps samples, on parallel rays along z (where a group of one cell's
+// columns shares a walk) and perspective ones (where none does), before
+// and after fronts and segments moved to level 0 in some pixels.
+TEST(ProgressiveSegments, GroupEstimatesEqualEachPixelsOwn) {
+  auto v = shells(91, {22, 18, 30});
+  for (int persp = 0; persp < 2; ++persp) {
+    SCOPED_TRACE(persp ? "perspective" : "ortho-z");
+    const auto cam = persp ? engine::Camera::perspective(v->dims(), v->spacing(), glm::dvec3(24, 12, -20),
+                                                         glm::dvec3(11, 9, 15), glm::dvec3(0, 1, 0), 40.0, 22, 18)
+                           : engine::Camera::ortho_z(v->dims(), v->spacing());
+    engine::SceneOptions o;
+    auto sc = pyramid_scene(v, cam, o, 2);
+    const engine::SegmentEstimator est(*sc);
+    const int w = sc->width(), h = sc->height(), side = est.cell_side();
+    for (engine::Method m : {engine::Method::vp, engine::Method::sb}) {
+      SCOPED_TRACE(engine::method_name(m));
+      auto r = engine::make_renderer(m, *sc, at(2), plane(8));
+      engine::Counters c;
+      r->render(c);
+      for (int round = 0; round < 2; ++round) {
+        SCOPED_TRACE(round ? "after some refinements" : "first image");
+        if (round == 1) {
+          std::mt19937 rng(7);
+          std::vector<engine::Renderer::FrontRefinement> fronts;
+          std::vector<engine::Renderer::SegmentRefinement> segs;
+          for (std::uint32_t p = 0; p < static_cast<std::uint32_t>(w * h); ++p) {
+            if (rng() % 7 == 0) fronts.push_back({p, 4u * (1 + rng() % 6)});
+            else if (rng() % 5 == 0) {
+              const std::uint32_t lo = 4u * (rng() % 8);
+              segs.push_back({p, lo, lo + 4});
+            }
+          }
+          r->refine_fronts(fronts, c);
+          r->refine_segments(segs, c);
+        }
+        const engine::FrontBounder bounder(*sc, 2);
+        std::size_t pixels = 0, walks = 0, estimates = 0;
+        std::vector<std::uint32_t> group;
+        std::vector<std::vector<engine::SegmentEstimate>> outs;
+        std::vector<engine::SegmentEstimate> own;
+        for (int y0 = 0; y0 < h; y0 += side)
+          for (int x0 = 0; x0 < w; x0 += side) {
+            group.clear();
+            for (int y = y0; y < std::min(h, y0 + side); ++y)
+              for (int x = x0; x < std::min(w, x0 + side); ++x) group.push_back(static_cast<std::uint32_t>(y * w + x));
+            walks += bounder.estimates(*r, group, true, est, outs);
+            ASSERT_EQ(outs.size(), group.size());
+            for (std::size_t i = 0; i < group.size(); ++i) {
+              const int x = static_cast<int>(group[i]) % w, y = static_cast<int>(group[i]) / w;
+              own.clear();
+              bounder.estimates(*r, x, y, true, est, own);
+              ASSERT_EQ(outs[i].size(), own.size()) << x << "," << y;
+              for (std::size_t j = 0; j < own.size(); ++j) {
+                EXPECT_EQ(outs[i][j].key, own[j].key) << x << "," << y;
+                EXPECT_EQ(outs[i][j].error, own[j].error) << x << "," << y;
+                EXPECT_EQ(outs[i][j].cost, own[j].cost) << x << "," << y;
+              }
+              estimates += own.size();
+              pixels += sc->pixel_level(r->state(), x, y) == 2 && sc->camera().ray(x, y).hits();
+            }
+          }
+        EXPECT_GT(estimates, 0u);
+        // In the first image parallel rays along z share: about one walk per
+        // column of cells (a group split by a cell face walks twice), where
+        // each perspective ray walks alone. (Pixels whose fronts moved walk
+        // alone, or with those whose fronts are where theirs is.)
+        if (persp)
+          EXPECT_EQ(walks, pixels);
+        else if (round == 0)
+          EXPECT_LT(walks * 4, pixels);
+      }
+    }
+  }
+}
+
 TEST(ProgressiveSegments, RefineFrontsAndSegmentsRejectBadInput) {
   auto v = shells(54);
   auto sc = pyramid_scene(v, engine::Camera::ortho_z(v->dims(), v->spacing()), {}, 2);
