@@ -34,17 +34,33 @@ namespace {
 
 namespace fs = std::filesystem;
 
-std::vector<engine::Method> parse_methods(const std::string& text, const std::string& where) {
-  std::vector<engine::Method> out;
+// A method as a progressive run takes it; exact also in one go ("exact-l0":
+// level 0 from the start, with no coarse image: the time a user waits for
+// the final image).
+struct Variant {
+  engine::Method method;
+  bool one_go = false;
+  std::string name;
+};
+
+std::vector<Variant> parse_methods(const std::string& text, const std::string& where) {
+  std::vector<Variant> out;
   std::stringstream ss(text);
   std::string item;
   while (std::getline(ss, item, ',')) {
-    const auto m = engine::method_from_name(item);
-    if (!m || engine::is_splat(*m))
-      throw datasets::InputError(where, "--method takes vp, sb, sb-array or exact (comma-separated), got '" + item + "'");
-    if (std::find(out.begin(), out.end(), *m) != out.end())
+    Variant v;
+    if (item == "exact-l0") {
+      v = {engine::Method::exact, true, item};
+    } else {
+      const auto m = engine::method_from_name(item);
+      if (!m || engine::is_splat(*m))
+        throw datasets::InputError(
+            where, "--method takes vp, sb, sb-array, exact or exact-l0 (comma-separated), got '" + item + "'");
+      v = {*m, false, std::string(engine::method_name(*m))};
+    }
+    if (std::any_of(out.begin(), out.end(), [&](const Variant& o) { return o.name == v.name; }))
       throw datasets::InputError(where, "--method lists '" + item + "' twice");
-    out.push_back(*m);
+    out.push_back(v);
   }
   if (out.empty()) throw datasets::InputError(where, "--method is empty");
   return out;
@@ -62,7 +78,7 @@ engine::Region parse_roi(const std::string& text, int w, int h, const std::strin
 }
 
 struct Run {
-  engine::Method method;
+  std::string method;  // Variant::name
   int run;
   engine::ProgressiveResult result;
   engine::Bytes bytes;
@@ -120,7 +136,8 @@ int cmd_progressive(Args& args) {
   if (args.help()) {
     std::printf(
         "usage: vplane progressive [--volume] FILE | --phantom KIND [--scale S]  --out DIR\n"
-        "                          [--method vp|sb|sb-array|exact[,...]] [--tf TF.json] [--grid NAME]\n"
+        "                          [--method vp|sb|sb-array|exact|exact-l0[,...]] [--tf TF.json]\n"
+        "                          [--grid NAME]\n"
         "                          [--levels L] [--budget-s T] [--target-rmse E] [--roi x0,y0,x1,y1]\n"
         "                          [--batches N] [--schedule segments|pixels] [--segment-order estimate|bound]\n"
         "                          [--same-leaves] [--repeat R] [--study]\n"
@@ -129,7 +146,8 @@ int cmd_progressive(Args& args) {
         "A coarse image from level L of the pyramid (default 3: samples 2^L steps apart, opacity\n"
         "corrected, each level's octree leaves as wide in the volume as level 0's unless\n"
         "--same-leaves), then refinement until level 0, the time budget T (work time, s) or the error\n"
-        "target E (rmse against the exact level-0 image). exact re-renders each level from scratch.\n"
+        "target E (rmse against the exact level-0 image). exact re-renders each level from scratch;\n"
+        "exact-l0 renders level 0 at once, no coarse image (the time a user waits for the final one).\n"
         "--schedule segments (default): vp and sb take each ray's front to level 0 where the error\n"
         "bound says the image needs it (octree value ranges through the transfer function and the\n"
         "transmittance left behind the front), in rounds of a falling threshold, leaving coarse\n"
@@ -158,7 +176,7 @@ int cmd_progressive(Args& args) {
   if (file.empty() == !phantom) throw datasets::InputError(args.command(), expects);
   if (args.get("scale") && !phantom) throw datasets::InputError(args.command(), "--scale goes with --phantom");
   const std::string out = args.require("out");
-  const std::vector<engine::Method> methods = parse_methods(args.get_or("method", "vp"), args.command());
+  const std::vector<Variant> methods = parse_methods(args.get_or("method", "vp"), args.command());
   const int top = static_cast<int>(args.get_int("levels", 3, 0, 8));
   const double budget = args.get_double("budget-s", std::numeric_limits<double>::infinity(), 1e-6, 1e9);
   const double target = args.get_double("target-rmse", 0.0, 1e-9, 1.0);
@@ -222,7 +240,7 @@ int cmd_progressive(Args& args) {
   std::size_t tree_bytes = 0;
   for (int l = 0; l <= top; ++l)
     if (scene.tree(l)) tree_bytes += scene.tree(l)->bytes();
-  for (engine::Method m : methods) check_memory(scene, m, pc, keep, where);
+  for (const Variant& v : methods) check_memory(scene, v.method, pc, keep, where);
   const int w = scene.width(), h = scene.height();
   std::optional<engine::Region> roi;
   if (auto r = args.get("roi")) roi = parse_roi(*r, w, h, args.command());
@@ -262,27 +280,27 @@ int cmd_progressive(Args& args) {
   mallopt(M_TRIM_THRESHOLD, 1 << 30);
   mallopt(M_MMAP_THRESHOLD, 1 << 30);
   if (repeat > 1)
-    for (engine::Method m : methods) {
+    for (const Variant& v : methods) {
       if (interrupted()) break;
       engine::SceneState st;
-      st.base = top;
-      auto r = engine::make_renderer(m, scene, st, ro);
+      st.base = v.one_go ? 0 : top;
+      auto r = engine::make_renderer(v.method, scene, st, ro);
       engine::ProgressiveHooks hooks;
       hooks.stop = [] { return interrupted(); };
-      std::fprintf(stderr, "progressive: warm-up %s\n", std::string(engine::method_name(m)).c_str());
+      std::fprintf(stderr, "progressive: warm-up %s\n", v.name.c_str());
       engine::run_progressive(*r, popt, hooks);
     }
   std::vector<Run> runs;
   bool stopped = false;
   for (int k = 0; k < repeat && !stopped; ++k)
-    for (engine::Method m : methods) {
+    for (const Variant& v : methods) {
       if (interrupted()) {
         stopped = true;
         break;
       }
       engine::SceneState st;
-      st.base = top;
-      auto r = engine::make_renderer(m, scene, st, ro);
+      st.base = v.one_go ? 0 : top;
+      auto r = engine::make_renderer(v.method, scene, st, ro);
       engine::ProgressiveHooks hooks;
       std::vector<double> roi_err;
       hooks.error = [&](const engine::Renderer& rr) {
@@ -293,15 +311,15 @@ int cmd_progressive(Args& args) {
       hooks.stop = [] { return interrupted(); };
       if (images && k == 0)
         hooks.pass_done = [&](const engine::Renderer& rr, int level) {
-          std::string name(engine::method_name(m));
+          std::string name = v.name;
           name.append("_L").append(std::to_string(level)).append(".png");
           write_image((fs::path(out) / name).string(), w, h, rr.image());
         };
       engine::ProgressiveResult res = engine::run_progressive(*r, popt, hooks);
       std::fprintf(stderr, "progressive: run %d/%d %s: level %d in %.3f s (%s; ordering %.3f s), rmse %.5f, %zu points\n", k + 1, repeat,
-                   std::string(engine::method_name(m)).c_str(), res.level, res.log.back().elapsed_s,
+                   v.name.c_str(), res.level, res.log.back().elapsed_s,
                    res.stopped_by.c_str(), res.estimate_s, res.log.back().rmse, res.log.size());
-      runs.push_back({m, k, std::move(res), r->bytes(), std::move(roi_err)});
+      runs.push_back({v.name, k, std::move(res), r->bytes(), std::move(roi_err)});
       if (runs.back().result.stopped_by == "interrupted") stopped = true;
       if (stopped) break;
     }
@@ -318,7 +336,7 @@ int cmd_progressive(Args& args) {
   for (const Run& r : runs)
     for (std::size_t i = 0; i < r.result.log.size(); ++i) {
       const auto& p = r.result.log[i];
-      csv << engine::method_name(r.method) << "," << r.run << "," << i << "," << format_number(p.elapsed_s, 6) << ","
+      csv << r.method << "," << r.run << "," << i << "," << format_number(p.elapsed_s, 6) << ","
           << p.samples << "," << format_number(p.rmse, 6) << "," << p.level << "," << p.refined << ","
           << (p.pass_end ? 1 : 0) << "," << (i < r.roi_rmse.size() ? format_number(r.roi_rmse[i], 6) : std::string()) << ","
           << (std::isfinite(p.bound) ? format_number(p.bound, 6) : std::string()) << "\n";
@@ -330,7 +348,7 @@ int cmd_progressive(Args& args) {
   for (const Run& r : runs) coarse = std::max(coarse, r.result.log.front().rmse);
   std::vector<double> levels_e;
   for (double f : {0.5, 0.25, 0.125, 0.0625, 0.03125}) levels_e.push_back(coarse * f);
-  std::map<engine::Method, std::vector<const Run*>> by;
+  std::map<std::string, std::vector<const Run*>> by;
   for (const Run& r : runs) by[r.method].push_back(&r);
   std::ostringstream md;
   md << "# Progressive rendering: " << where << "\n\n" << info.markdown_line() << "\n\n";
@@ -345,9 +363,9 @@ int cmd_progressive(Args& args) {
   md << "level 0 (s) | final rmse | stopped by |\n|---|---|---|";
   for (std::size_t i = 0; i < levels_e.size(); ++i) md << "---|";
   md << "---|---|---|\n";
-  for (engine::Method m : methods) {
-    if (!by.count(m)) continue;
-    const auto& rs = by[m];
+  for (const Variant& v : methods) {
+    if (!by.count(v.name)) continue;
+    const auto& rs = by[v.name];
     std::vector<double> first, first_e, full, fin;
     for (const Run* r : rs) {
       first.push_back(r->result.log.front().elapsed_s);
@@ -355,7 +373,7 @@ int cmd_progressive(Args& args) {
       fin.push_back(r->result.log.back().rmse);
       if (r->result.stopped_by == "level 0" || r->result.level == 0) full.push_back(r->result.log.back().elapsed_s);
     }
-    md << "| " << engine::method_name(m) << " | " << fmt(median(first)) << " | " << fmt(median(first_e)) << " | ";
+    md << "| " << v.name << " | " << fmt(median(first)) << " | " << fmt(median(first_e)) << " | ";
     for (double e : levels_e) {
       std::vector<double> t;
       for (const Run* r : rs) t.push_back(time_to(r->result, e));
@@ -368,21 +386,21 @@ int cmd_progressive(Args& args) {
   // Samples against one level-0 render (the reference's, untimed).
   md << "\nVolume samples taken until the rmse is at or below 0.01 (median), against one exact level-0 render of "
      << rc.samples << " samples:\n\n| method | samples to rmse <= 0.01 | over one level-0 render |\n|---|---|---|\n";
-  for (engine::Method m : methods) {
-    if (!by.count(m)) continue;
+  for (const Variant& v : methods) {
+    if (!by.count(v.name)) continue;
     std::vector<double> s;
-    for (const Run* r : by[m]) s.push_back(samples_to(r->result, 0.01));
+    for (const Run* r : by[v.name]) s.push_back(samples_to(r->result, 0.01));
     const bool all = std::all_of(s.begin(), s.end(), [](double x) { return std::isfinite(x); });
-    md << "| " << engine::method_name(m) << " | " << (all ? format_number(median(s), 7) : std::string("never")) << " | "
+    md << "| " << v.name << " | " << (all ? format_number(median(s), 7) : std::string("never")) << " | "
        << (all ? fmt(median(s) / double(rc.samples), 3) : std::string("")) << " |\n";
   }
-  if (by.count(engine::Method::vp) && by.size() > 1) {
+  if (by.count("vp") && by.size() > 1) {
     md << "\nRatios of median time to each error level, other method over vp (above 1: vp is sooner):\n\n| method | ";
     for (double e : levels_e) md << "rmse <= " << format_number(e, 3) << " | ";
     md << "level 0 |\n|---|";
     for (std::size_t i = 0; i <= levels_e.size(); ++i) md << "---|";
     md << "\n";
-    auto med_time = [&](engine::Method m, double e) {
+    auto med_time = [&](const std::string& m, double e) {
       std::vector<double> t;
       for (const Run* r : by[m]) t.push_back(e < 0 ? (r->result.level == 0 ? r->result.log.back().elapsed_s
                                                                             : std::numeric_limits<double>::quiet_NaN())
@@ -390,11 +408,11 @@ int cmd_progressive(Args& args) {
       return std::all_of(t.begin(), t.end(), [](double x) { return std::isfinite(x); }) ? median(t)
                                                                                          : std::numeric_limits<double>::quiet_NaN();
     };
-    for (engine::Method m : methods) {
-      if (m == engine::Method::vp || !by.count(m)) continue;
-      md << "| " << engine::method_name(m) << " | ";
-      for (double e : levels_e) md << fmt(med_time(m, e) / med_time(engine::Method::vp, e), 3) << " | ";
-      md << fmt(med_time(m, -1) / med_time(engine::Method::vp, -1), 3) << " |\n";
+    for (const Variant& v : methods) {
+      if (v.name == "vp" || !by.count(v.name)) continue;
+      md << "| " << v.name << " | ";
+      for (double e : levels_e) md << fmt(med_time(v.name, e) / med_time("vp", e), 3) << " | ";
+      md << fmt(med_time(v.name, -1) / med_time("vp", -1), 3) << " |\n";
     }
   }
   if (roi) {
@@ -411,18 +429,18 @@ int cmd_progressive(Args& args) {
     md << "final | final rmse |\n|---|---|";
     for (std::size_t i = 0; i <= roi_levels.size() + 1; ++i) md << "---|";
     md << "\n";
-    for (engine::Method m : methods) {
-      if (!by.count(m)) continue;
+    for (const Variant& v : methods) {
+      if (!by.count(v.name)) continue;
       std::vector<double> f0, fin, fin_e;
-      for (const Run* r : by[m]) {
+      for (const Run* r : by[v.name]) {
         f0.push_back(r->roi_rmse.front());
         fin_e.push_back(r->roi_rmse.back());
         fin.push_back(time_to(r->result, r->roi_rmse, r->roi_rmse.back() + 1e-9));
       }
-      md << "| " << engine::method_name(m) << " | " << fmt(median(f0)) << " | ";
+      md << "| " << v.name << " | " << fmt(median(f0)) << " | ";
       for (double e : roi_levels) {
         std::vector<double> t;
-        for (const Run* r : by[m]) t.push_back(time_to(r->result, r->roi_rmse, e));
+        for (const Run* r : by[v.name]) t.push_back(time_to(r->result, r->roi_rmse, e));
         const bool all = std::all_of(t.begin(), t.end(), [](double x) { return std::isfinite(x); });
         md << (all ? fmt(median(t)) : std::string("never")) << " | ";
       }
@@ -435,10 +453,10 @@ int cmd_progressive(Args& args) {
   std::size_t covered = 0;
   for (int y = 0; y < h; ++y)
     for (int x = 0; x < w; ++x) covered += scene.covers(x, y);
-  for (engine::Method m : methods) {
-    if (!by.count(m)) continue;
-    const engine::Bytes& b = by[m].front()->bytes;
-    md << "| " << engine::method_name(m) << " at the end: " << b.describe() << " | " << b.total() << " |\n";
+  for (const Variant& v : methods) {
+    if (!by.count(v.name)) continue;
+    const engine::Bytes& b = by[v.name].front()->bytes;
+    md << "| " << v.name << " at the end: " << b.describe() << " | " << b.total() << " |\n";
   }
   md << "\nPixels whose ray meets the volume: " << covered << " of " << w * h
      << " (the others are never refined and, for vp, get no cells).\n";

@@ -226,7 +226,7 @@ def scaling(d):
 
 
 COLOURS = {"vp": "tab:blue", "sb": "tab:orange", "sb-array": "tab:green", "exact": "tab:red",
-           "splat-vp": "tab:purple", "splat-exact": "tab:brown"}
+           "exact-l0": "tab:pink", "splat-vp": "tab:purple", "splat-exact": "tab:brown"}
 
 
 def progressive(d):
