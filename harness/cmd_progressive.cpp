@@ -309,7 +309,7 @@ int cmd_progressive(Args& args) {
         return image_error(img, truth).rmse;
       };
       hooks.stop = [] { return interrupted(); };
-      if (images && k == 0)
+      if (images && k == 0 && !v.one_go)  // exact-l0 would write reference.png again
         hooks.pass_done = [&](const engine::Renderer& rr, int level) {
           std::string name = v.name;
           name.append("_L").append(std::to_string(level)).append(".png");
