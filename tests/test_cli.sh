@@ -653,6 +653,13 @@ ok "progressive segment order estimate" progressive sloth.vdb --method vp,sb --l
     exit !(n >= 4 && nob >= 3 && bad == 0 && lvl["vp"] == 0 && lvl["sb"] == 0 && last["vp"] < 0.01 && last["sb"] <= 0.5 / 255) }' pg4/anytime.csv &&
   passed=$((passed + 1)) || fail "progressive segment order estimate: $(tail -4 pg4/anytime.csv)"
 bad "progressive segment order" "--segment-order must be estimate or bound" progressive sloth.vdb --segment-order best --out pg4
+# exact at level 0 in one go: one point, at level 0, rmse 0, as many samples
+# as a level-0 render (the md's samples table says 1 of it), and no pass image.
+ok "progressive exact-l0" progressive sloth.vdb --method vp,exact-l0 --levels 2 --out pg6 2>/dev/null &&
+  awk -F, '!/^#/ && $1 == "exact-l0" { n++; lvl = $7; e = $6 } END { exit !(n == 1 && lvl == 0 && e == 0) }' pg6/anytime.csv &&
+  grep -q '^| exact-l0 | [0-9.e+]* | 1 |$' pg6/anytime.md && [ ! -e pg6/exact-l0_L0.png ] && [ -s pg6/vp_L0.png ] &&
+  passed=$((passed + 1)) || fail "progressive exact-l0: $(grep exact-l0 pg6/anytime.csv pg6/anytime.md 2>/dev/null | head -4)"
+bad "progressive exact-l0 twice" "--method lists 'exact-l0' twice" progressive sloth.vdb --method exact-l0,exact-l0 --out pg6
 # The study: the best fronts never need more samples than the best whole
 # pixels (a whole pixel is one of a pixel's fronts), and every row has a total.
 ok "progressive study" progressive sloth.vdb --levels 2 --study --out pg5 2>/dev/null &&
