@@ -39,6 +39,7 @@
 #include <type_traits>
 
 #include <sys/mman.h>
+#include <unistd.h>
 
 #include "engine/plane_impl.h"
 #include "engine/tool_math.h"
@@ -55,10 +56,15 @@ constexpr std::uint16_t fresh = plane_detail::no_slot;
 // The memory of planes: chunks of 64 KiB to 4 MiB. Chunks of 2 MiB and
 // more are mapped on a 2 MiB boundary with MADV_HUGEPAGE, so that a fresh
 // chunk's first touch costs one fault per 2 MiB instead of one per 4 KiB
-// page. The chunks of a plane that goes are kept (up to `keep` bytes) for
-// the next plane, as a re-render or the next render of a session would
-// take them: measured, the first touch of fresh memory was a third of the
-// fill of a first render (see results/README.md for both numbers).
+// page. The chunks of a plane that goes are kept for the next plane, as a
+// re-render or the next render of a session would take them: measured, the
+// first touch of fresh memory was a third of the fill of a first render
+// (see results/README.md for both numbers). The cache keeps up to the most
+// the process's planes have held at once (at least 512 MiB, at most a
+// quarter of the machine's memory): a fixed 512 MiB made the scale-4
+// sloth's progressive runs, whose plane ends at 1.1 GB, fault half their
+// chunks afresh in every run, where the sample buffer's freed memory stays
+// with the process (results/progressive/README.md).
 struct Chunk {
   std::byte* mem;
   std::size_t size;
@@ -67,7 +73,7 @@ struct Chunk {
 
 class ChunkCache {
  public:
-  static constexpr std::size_t keep = std::size_t(512) << 20;
+  static constexpr std::size_t keep_least = std::size_t(512) << 20;
   static ChunkCache& instance() {
     static ChunkCache* c = new ChunkCache;  // never destroyed: planes may outlive statics
     return *c;
@@ -81,15 +87,20 @@ class ChunkCache {
           free_[i] = free_.back();
           free_.pop_back();
           held_ -= size;
+          in_use(size);
           return c;
         }
     }
-    return obtain(size);
+    const Chunk c = obtain(size);  // may throw: counted once it is there
+    std::lock_guard<std::mutex> lock(mutex_);
+    in_use(size);
+    return c;
   }
   void give(const Chunk& c) {
     {
       std::lock_guard<std::mutex> lock(mutex_);
-      if (held_ + c.size <= keep) {
+      used_ -= c.size;
+      if (held_ + c.size <= std::clamp(peak_, keep_least, std::max(keep_least, most_))) {
         free_.push_back(c);
         held_ += c.size;
         return;
@@ -99,6 +110,17 @@ class ChunkCache {
   }
 
  private:
+  // Under the lock: a chunk handed out.
+  void in_use(std::size_t size) {
+    used_ += size;
+    peak_ = std::max(peak_, used_);
+  }
+  static std::size_t machine_quarter() {
+    const long pages = sysconf(_SC_PHYS_PAGES), page = sysconf(_SC_PAGESIZE);
+    return pages > 0 && page > 0 ? std::size_t(pages) / 4 * std::size_t(page) : keep_least;
+  }
+  std::size_t used_ = 0, peak_ = 0;  // bytes in planes now, and the most at once
+  const std::size_t most_ = machine_quarter();
   static constexpr std::size_t huge = std::size_t(2) << 20;
   static Chunk obtain(std::size_t size) {
     if (size >= huge && size % huge == 0) {
