@@ -52,6 +52,14 @@ engine::RendererOptions plane(int rate) {
   return ro;
 }
 
+// The two cameras the segment tests take: parallel rays along z, one per
+// voxel column, and a perspective view from in front and to the side.
+engine::Camera test_camera(const datasets::Volume& v, bool perspective) {
+  return perspective ? engine::Camera::perspective(v.dims(), v.spacing(), glm::dvec3(24, 12, -20), glm::dvec3(10, 9, 15),
+                                                   glm::dvec3(0, 1, 0), 35.0, 20, 18)
+                     : engine::Camera::ortho_z(v.dims(), v.spacing());
+}
+
 datasets::TransferFunction tf_from(const std::string& json) { return datasets::TransferFunction::parse(json, "test"); }
 
 // Every class of the sloth's function with zero opacity.
@@ -433,9 +441,7 @@ TEST(ProgressiveSegments, TheBoundIsNeverBelowTheMeasuredError) {
   for (int persp = 0; persp < 2; ++persp) {
     engine::SceneOptions o;
     o.termination = 0.01;
-    const auto cam = persp ? engine::Camera::perspective(v->dims(), v->spacing(), glm::dvec3(24, 12, -20),
-                                                         glm::dvec3(10, 9, 15), glm::dvec3(0, 1, 0), 35.0, 20, 18)
-                           : engine::Camera::ortho_z(v->dims(), v->spacing());
+    const auto cam = test_camera(*v, persp != 0);
     auto sc = pyramid_scene(v, cam, o, 2);
     auto ref = engine::make_renderer(engine::Method::exact, *sc, at(0));
     engine::Counters c;
@@ -537,9 +543,7 @@ TEST(ProgressiveSegments, OutOfOrderSegmentsMatchTheDirectRenderOfTheirState) {
     for (double termination : {0.0, 0.01}) {
       engine::SceneOptions o;
       o.termination = termination;
-      const auto cam = persp ? engine::Camera::perspective(v->dims(), v->spacing(), glm::dvec3(24, 12, -20),
-                                                           glm::dvec3(10, 9, 15), glm::dvec3(0, 1, 0), 35.0, 20, 18)
-                             : engine::Camera::ortho_z(v->dims(), v->spacing());
+      const auto cam = test_camera(*v, persp != 0);
       auto sc = pyramid_scene(v, cam, o, 2);
       const int w = sc->width(), h = sc->height();
       const auto f_max = static_cast<std::uint32_t>(sc->factor(2));
@@ -697,9 +701,7 @@ TEST(ProgressiveSegments, EstimatorCompositeEqualsItsCellsSampleBySample) {
   auto v = shells(57, {22, 18, 30});
   for (int persp = 0; persp < 2; ++persp) {
     SCOPED_TRACE(persp ? "perspective" : "ortho");
-    const auto cam = persp ? engine::Camera::perspective(v->dims(), v->spacing(), glm::dvec3(24, 12, -20),
-                                                         glm::dvec3(10, 9, 15), glm::dvec3(0, 1, 0), 35.0, 20, 18)
-                           : engine::Camera::ortho_z(v->dims(), v->spacing());
+    const auto cam = test_camera(*v, persp != 0);
     auto sc = pyramid_scene(v, cam, {}, 2);
     const engine::SegmentEstimator est(*sc, 4, 1);
     const double step = sc->step_world();
@@ -762,9 +764,7 @@ TEST(ProgressiveSegments, GroupEstimatesEqualEachPixelsOwn) {
   auto v = shells(91, {22, 18, 30});
   for (int persp = 0; persp < 2; ++persp) {
     SCOPED_TRACE(persp ? "perspective" : "ortho-z");
-    const auto cam = persp ? engine::Camera::perspective(v->dims(), v->spacing(), glm::dvec3(24, 12, -20),
-                                                         glm::dvec3(11, 9, 15), glm::dvec3(0, 1, 0), 40.0, 22, 18)
-                           : engine::Camera::ortho_z(v->dims(), v->spacing());
+    const auto cam = test_camera(*v, persp != 0);
     engine::SceneOptions o;
     auto sc = pyramid_scene(v, cam, o, 2);
     const engine::SegmentEstimator est(*sc);
