@@ -42,6 +42,7 @@ class Pinning final : public tbb::task_scheduler_observer {
 struct State {
   bool pinned = false;
   std::string before;
+  Pinning* observer = nullptr;  // lives as long as the process
 };
 
 std::string cpu_list(const cpu_set_t& set) {
@@ -76,7 +77,7 @@ State& state() {
     // started for this first call are pinned when they next enter, after
     // their first sleep.
     tbb::parallel_for(0, 1, [](int) {});
-    new Pinning(std::move(others));  // lives as long as the process
+    st->observer = new Pinning(std::move(others));
     if (!pin_to(here)) return st;
     st->pinned = true;
     st->before = cpu_list(allowed);
