@@ -63,8 +63,10 @@ int main(int argc, char** argv) {
   const std::string name = argv[1];
   if (name == "help" || name == "--help" || name == "-h") return usage(stdout);
   // One thread per CPU for every timing (engine/threads.h);
-  // VPLANE_PIN_THREADS=0 lets them float.
-  if (const char* pin = std::getenv("VPLANE_PIN_THREADS"); !pin || std::string(pin) != "0") vplane::engine::pin_threads();
+  // VPLANE_PIN_THREADS=0 lets them float. Not for the viewer: its session
+  // and server threads would all inherit the main thread's single CPU.
+  if (const char* pin = std::getenv("VPLANE_PIN_THREADS"); name != "serve" && (!pin || std::string(pin) != "0"))
+    vplane::engine::pin_threads();
   for (const auto& e : entries) {
     if (name != e.name) continue;
     try {
