@@ -781,9 +781,9 @@ TEST(ProgressiveSegments, GroupEstimatesEqualEachPixelsOwn) {
           std::vector<engine::Renderer::FrontRefinement> fronts;
           std::vector<engine::Renderer::SegmentRefinement> segs;
           for (std::uint32_t p = 0; p < static_cast<std::uint32_t>(w * h); ++p) {
-            if (rng() % 7 == 0) fronts.push_back({p, 4u * (1 + rng() % 6)});
+            if (rng() % 7 == 0) fronts.push_back({p, static_cast<std::uint32_t>(4 * (1 + rng() % 6))});
             else if (rng() % 5 == 0) {
-              const std::uint32_t lo = 4u * (rng() % 8);
+              const auto lo = static_cast<std::uint32_t>(4 * (rng() % 8));
               segs.push_back({p, lo, lo + 4});
             }
           }
