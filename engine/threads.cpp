@@ -19,9 +19,9 @@ bool pin_to(int cpu) {
   return sched_setaffinity(0, sizeof one, &one) == 0;
 }
 
-// Pins each thread that enters TBB's default arena, workers to the CPUs
-// other than the calling thread's in turn. The calling thread itself was
-// pinned before the observer started, so its own entries change nothing.
+// Pins each worker that enters TBB's default arena to the CPUs other than
+// the calling thread's, in turn. The calling thread itself was pinned
+// before the observer started; its own entries change nothing.
 class Pinning final : public tbb::task_scheduler_observer {
  public:
   explicit Pinning(std::vector<int> others) : others_(std::move(others)) { observe(true); }
@@ -73,12 +73,12 @@ State& state() {
     // TBB sizes its pool from the affinity of the thread that first uses
     // it, and an observer made before that thread's arena exists watches
     // none (oneTBB 2021.8): so the arena first, with the process's CPUs,
-    // then the observer, then the calling thread's own pin. Workers that
-    // started for this first call are pinned when they next enter, after
-    // their first sleep.
+    // then the calling thread's own pin (refused: nothing pinned), then the
+    // observer. A worker already in the arena is told of its entry before
+    // its next task.
     tbb::parallel_for(0, 1, [](int) {});
-    st->observer = new Pinning(std::move(others));
     if (!pin_to(here)) return st;
+    st->observer = new Pinning(std::move(others));
     st->pinned = true;
     st->before = cpu_list(allowed);
     return st;
