@@ -487,16 +487,11 @@ void FrontBounder::score(const Renderer& renderer, int x, int y, const Start& s,
 
 void FrontBounder::estimates(const Renderer& renderer, int x, int y, bool skip_homogeneous, const SegmentEstimator& est,
                              std::vector<SegmentEstimate>& out) const {
-  const Start s = start(renderer, x, y, est);
-  if (!s.ok) return;
-  thread_local std::vector<Renderer::Contribution> cs;
-  thread_local std::vector<std::uint32_t> keys;
-  thread_local std::vector<Visit> visits;
-  if (!renderer.contributions(x, y, cs)) cs.clear();
-  keys.clear();
-  for (const auto& c : cs) keys.push_back(c.key);
-  walk_cells(s, keys, est, visits);
-  score(renderer, x, y, s, visits, cs, skip_homogeneous, out);
+  // A group of one: its own walk.
+  thread_local std::vector<std::vector<SegmentEstimate>> outs;
+  const auto p = static_cast<std::uint32_t>(y * scene_.width() + x);
+  estimates(renderer, std::span<const std::uint32_t>(&p, 1), skip_homogeneous, est, outs);
+  out.insert(out.end(), outs[0].begin(), outs[0].end());
 }
 
 std::size_t FrontBounder::estimates(const Renderer& renderer, std::span<const std::uint32_t> pixels,
